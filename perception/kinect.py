@@ -1,0 +1,305 @@
+"""Synthetic Kinect v1: depth images of the scene rebuilt from a world state.
+
+The scene (robot skeleton capsules, obstacles, floor, optional calibration markers) is
+held in a small MuJoCo model of mocap bodies whose poses are set every frame; depth is
+obtained by casting one ray per pixel with ``mujoco.mj_multiRay`` from the Kinect's
+optical centre (section 6 of DESIGN.md). Offscreen depth rendering (EGL/llvmpipe) was
+measured at ~5 ms/frame against ~16 ms for ray casting at 320x240 on the 2-core dev
+machine, but it needs a headless GL context chosen by MUJOCO_GL *before* MuJoCo is first
+imported (a process-wide setting other packages also touch), rasterises in threads that
+compete with the 1 kHz controller, and is unavailable on plain CI hosts. Ray casting is
+exact, deterministic and dependency-free, so it is the only backend.
+
+Sensor model (Kinect v1):
+- pinhole, 57 deg x 43 deg field of view, 320x240 by default (640x480 optional);
+- valid range 0.5-4.5 m, invalid pixels are 0;
+- axial noise sigma(z) = 0.0012 + 0.0019 (z - 0.4)^2 m (Nguyen, Izadi, Lovell, "Modeling
+  Kinect sensor noise for improved 3D reconstruction and tracking", 3DIMPVT 2012);
+- quantisation of the 11-bit disparity with the OpenKinect/Burrus model
+  z = 1 / (a d + b), a = -0.0030711016, b = 3.3309495161 (steps of ~3 mm at 1 m and
+  ~12 mm at 2 m, growing with z^2);
+- output uint16 [mm] in the optical frame (x right, y down, z forward).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+import mujoco
+import numpy as np
+
+from common.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+# OpenKinect raw-disparity to depth model (Nicolas Burrus' calibration).
+_DISP_A = -0.0030711016  # [1/m per disparity unit]
+_DISP_B = 3.3309495161  # [1/m]
+
+Capsule = tuple  # (p0 (3,), p1 (3,), radius [m], name)
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of the depth image (pixel centres at integer + 0.5 convention
+    folded into cx, cy: pixel (u, v) looks along ((u - cx)/fx, (v - cy)/fy, 1))."""
+
+    width: int  # [px]
+    height: int  # [px]
+    fx: float  # [px]
+    fy: float  # [px]
+    cx: float  # [px]
+    cy: float  # [px]
+
+
+@dataclass(frozen=True)
+class KinectConfig:
+    """Synthetic Kinect settings; the pose is the *true* pose used to render, the
+    perception pipeline only ever sees it through calibration."""
+
+    width: int = 320  # [px] 320 or 640
+    height: int = 240  # [px] 240 or 480
+    hfov_deg: float = 57.0  # [deg] horizontal field of view
+    vfov_deg: float = 43.0  # [deg] vertical field of view
+    z_min: float = 0.5  # [m] nearest valid depth
+    z_max: float = 4.5  # [m] farthest valid depth
+    noise: bool = True  # axial Gaussian noise sigma(z)
+    noise_a: float = 0.0012  # [m] sigma(z) = a + b (z - z0)^2
+    noise_b: float = 0.0019  # [1/m]
+    noise_z0: float = 0.4  # [m]
+    quantise: bool = True  # disparity quantisation
+    rate_hz: float = 30.0  # [Hz] frame rate
+    seed: int = 0  # noise RNG seed
+    # Kinect pose in the robot base frame: in front of Baxter, ~2 m from the right arm's
+    # workspace, slightly above it, looking at it.
+    position: tuple = (2.3, -0.7, 0.8)  # [m]
+    look_at: tuple = (0.55, -0.3, 0.25)  # [m]
+    up: tuple = (0.0, 0.0, 1.0)  # world up hint
+    floor_z: float | None = -0.924  # [m] floor height in the robot frame (robot_model.FLOOR_Z),
+    # None = no floor
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ConfigError(f"KinectConfig: image {self.width}x{self.height} too small (>= 8x8)")
+        if not (0.0 < self.hfov_deg < 170.0 and 0.0 < self.vfov_deg < 170.0):
+            raise ConfigError("KinectConfig: fields of view must be in (0, 170) deg")
+        if not (0.0 < self.z_min < self.z_max):
+            raise ConfigError(f"KinectConfig: need 0 < z_min < z_max, got {self.z_min}, {self.z_max}")
+        if self.rate_hz <= 0.0:
+            raise ConfigError("KinectConfig: rate_hz must be > 0")
+        p, t = np.asarray(self.position, float), np.asarray(self.look_at, float)
+        if p.shape != (3,) or t.shape != (3,) or np.linalg.norm(t - p) < 1e-6:
+            raise ConfigError("KinectConfig: position and look_at must be distinct 3-vectors")
+
+    def intrinsics(self) -> Intrinsics:
+        fx = 0.5 * self.width / np.tan(np.radians(self.hfov_deg) / 2.0)
+        fy = 0.5 * self.height / np.tan(np.radians(self.vfov_deg) / 2.0)
+        return Intrinsics(self.width, self.height, float(fx), float(fy),
+                          self.width / 2.0, self.height / 2.0)
+
+    def pose(self) -> np.ndarray:
+        """4x4 T robot<-kinect (optical frame: x right, y down, z forward)."""
+        return look_at_pose(self.position, self.look_at, self.up)
+
+
+def look_at_pose(position: Sequence[float], target: Sequence[float],
+                 up: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """4x4 pose of an optical frame at ``position`` whose z axis points at ``target``."""
+    p = np.asarray(position, float)
+    z = np.asarray(target, float) - p
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, float))
+    if np.linalg.norm(x) < 1e-9:
+        raise ConfigError("look_at_pose: viewing direction parallel to the up hint")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = p
+    return T
+
+
+@dataclass
+class DepthFrame:
+    """One depth image: uint16 [mm], 0 = invalid, plus its intrinsics and capture time."""
+
+    depth_mm: np.ndarray  # (H, W) uint16
+    intrinsics: Intrinsics
+    stamp_ns: int = 0
+
+
+def sigma_z(z: np.ndarray, cfg: KinectConfig) -> np.ndarray:
+    """Axial noise standard deviation [m] at depth z [m] (Nguyen et al. 2012)."""
+    return cfg.noise_a + cfg.noise_b * (z - cfg.noise_z0) ** 2
+
+
+def quantise_depth(z: np.ndarray) -> np.ndarray:
+    """Round depth [m] to the nearest representable Kinect v1 disparity level."""
+    disp = np.rint((1.0 / np.maximum(z, 1e-6) - _DISP_B) / _DISP_A)
+    return 1.0 / (disp * _DISP_A + _DISP_B)
+
+
+def pixel_rays(intr: Intrinsics, stride: int = 1) -> np.ndarray:
+    """(H/stride, W/stride, 3) un-normalised ray directions (z = 1) in the optical frame,
+    through the pixel centres."""
+    u = np.arange(0, intr.width, stride) + 0.5
+    v = np.arange(0, intr.height, stride) + 0.5
+    uu, vv = np.meshgrid((u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy)
+    return np.stack([uu, vv, np.ones_like(uu)], axis=-1)
+
+
+def depth_to_points(depth_mm: np.ndarray, intr: Intrinsics, stride: int = 1,
+                    rays: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Back-project a depth image to a point cloud in the Kinect optical frame.
+
+    Returns (points (N, 3) [m], flat pixel indices (N,) into the stride-subsampled grid)
+    of the valid (non-zero) pixels. ``rays`` may be passed (from ``pixel_rays``) to skip
+    rebuilding the ray grid every frame.
+    """
+    sub = depth_mm[::stride, ::stride]
+    if rays is None:
+        rays = pixel_rays(intr, stride)
+    z = sub.reshape(-1).astype(np.float64) * 1e-3
+    idx = np.flatnonzero(z > 0.0)
+    pts = rays.reshape(-1, 3)[idx] * z[idx, None]
+    return pts, idx
+
+
+def _quat_z_to(v: np.ndarray) -> np.ndarray:
+    """Unit quaternion (wxyz) rotating +z onto unit vector v."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, v))
+    if c < -1.0 + 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    axis = np.cross(z, v)
+    q = np.array([1.0 + c, axis[0], axis[1], axis[2]])
+    return q / np.linalg.norm(q)
+
+
+def _get(o: Any, key: str) -> Any:
+    return o[key] if isinstance(o, dict) else getattr(o, key)
+
+
+_SHAPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+           "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE}
+
+
+class SyntheticKinect:
+    """Renders depth frames of capsules + obstacles seen from ``config.pose()``.
+
+    The MuJoCo scene model is rebuilt only when the scene's layout (number/shape/size of
+    geoms) changes; per frame only mocap poses change.
+    """
+
+    def __init__(self, config: KinectConfig | None = None) -> None:
+        self.config = config or KinectConfig()
+        self.intrinsics = self.config.intrinsics()
+        self.T_robot_kinect = self.config.pose()
+        self._rng = np.random.default_rng(self.config.seed)
+        rays_k = pixel_rays(self.intrinsics).reshape(-1, 3)
+        norm = np.linalg.norm(rays_k, axis=1)
+        # depth z = ray distance * cos(angle to the optical axis)
+        self._cos = 1.0 / norm
+        dirs_w = (rays_k / norm[:, None]) @ self.T_robot_kinect[:3, :3].T
+        self._vec = np.ascontiguousarray(dirs_w.reshape(-1))
+        self._origin = np.ascontiguousarray(self.T_robot_kinect[:3, 3])
+        n = rays_k.shape[0]
+        self._geomid = np.zeros(n, np.int32)
+        self._dist = np.zeros(n, np.float64)
+        self._layout: tuple | None = None
+        self._model: mujoco.MjModel | None = None
+        self._data: mujoco.MjData | None = None
+
+    # -- scene model -------------------------------------------------------------------
+    @staticmethod
+    def _layout_of(capsules: Sequence[Capsule], obstacles: Sequence[Any]) -> tuple:
+        caps = tuple((round(float(c[2]), 6),
+                      round(float(np.linalg.norm(np.asarray(c[1]) - np.asarray(c[0]))), 6))
+                     for c in capsules)
+        obs = tuple((str(_get(o, "shape")), tuple(np.round(np.asarray(_get(o, "size"), float), 6)))
+                    for o in obstacles)
+        return caps, obs
+
+    def _build(self, layout: tuple) -> None:
+        caps, obs = layout
+        spec = mujoco.MjSpec()
+        wb = spec.worldbody
+        if self.config.floor_z is not None:
+            wb.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[20.0, 20.0, 0.1],
+                        pos=[0.0, 0.0, self.config.floor_z])
+        for i, (r, length) in enumerate(caps):
+            b = wb.add_body(name=f"cap{i}", mocap=True)
+            if length < 1e-9:
+                b.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0.0, 0.0])
+            else:
+                b.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, length / 2.0, 0.0])
+        for i, (shape, size) in enumerate(obs):
+            if shape not in _SHAPES:
+                raise ConfigError(f"obstacle shape {shape!r} unknown; valid: {sorted(_SHAPES)}")
+            b = wb.add_body(name=f"obs{i}", mocap=True)
+            b.add_geom(type=_SHAPES[shape], size=list(size))
+        self._model = spec.compile()
+        self._data = mujoco.MjData(self._model)
+        self._layout = layout
+        log.debug("kinect scene rebuilt: %d capsules, %d obstacles", len(caps), len(obs))
+
+    def _pose_scene(self, capsules: Sequence[Capsule], obstacles: Sequence[Any]) -> None:
+        layout = self._layout_of(capsules, obstacles)
+        if layout != self._layout:
+            self._build(layout)
+        d = self._data
+        for i, c in enumerate(capsules):
+            p0, p1 = np.asarray(c[0], float), np.asarray(c[1], float)
+            d.mocap_pos[i] = 0.5 * (p0 + p1)
+            axis = p1 - p0
+            n = np.linalg.norm(axis)
+            d.mocap_quat[i] = _quat_z_to(axis / n) if n > 1e-9 else (1.0, 0.0, 0.0, 0.0)
+        k = len(capsules)
+        for j, o in enumerate(obstacles):
+            d.mocap_pos[k + j] = np.asarray(_get(o, "pos"), float)
+            q = np.asarray(_get(o, "quat"), float)
+            d.mocap_quat[k + j] = q / np.linalg.norm(q)
+        mujoco.mj_kinematics(self._model, d)
+
+    def true_distance(self, capsule_index: int, obstacle_index: int, distmax: float = 10.0) -> float:
+        """Exact distance [m] between a capsule and an obstacle of the last posed scene
+        (MuJoCo's convex-geometry distance; the ground truth tests compare against)."""
+        off = 0 if self.config.floor_z is None else 1
+        k = len(self._layout[0])
+        return float(mujoco.mj_geomDistance(self._model, self._data, off + capsule_index,
+                                            off + k + obstacle_index, distmax, None))
+
+    # -- rendering ---------------------------------------------------------------------
+    def true_depth(self, capsules: Sequence[Capsule], obstacles: Sequence[Any] = ()) -> np.ndarray:
+        """Noise-free depth [m] (H, W), 0 where nothing is hit."""
+        self._pose_scene(capsules, obstacles)
+        n = self._dist.shape[0]
+        mujoco.mj_multiRay(self._model, self._data, self._origin, self._vec, None, 1, -1,
+                           self._geomid, self._dist, None, n, self.config.z_max * 2.0)
+        z = np.where(self._geomid >= 0, self._dist * self._cos, 0.0)
+        return z.reshape(self.intrinsics.height, self.intrinsics.width)
+
+    def render(self, capsules: Sequence[Capsule], obstacles: Sequence[Any] = (),
+               stamp_ns: int = 0) -> DepthFrame:
+        """A noisy, quantised depth frame of the given scene."""
+        cfg = self.config
+        z = self.true_depth(capsules, obstacles)
+        hit = z > 0.0
+        if cfg.noise:
+            z = z + self._rng.standard_normal(z.shape) * sigma_z(z, cfg)
+        if cfg.quantise:
+            z = quantise_depth(z)
+        valid = hit & (z >= cfg.z_min) & (z <= cfg.z_max)
+        mm = np.where(valid, np.rint(z * 1000.0), 0.0).astype(np.uint16)
+        return DepthFrame(mm, self.intrinsics, int(stamp_ns))
+
+
+def obstacles_with_markers(obstacles: Iterable[Any], markers: Sequence[Sequence[float]],
+                           radius: float) -> list:
+    """Obstacle records for calibration spheres of ``radius`` [m] at ``markers`` [m]."""
+    out = list(obstacles)
+    for i, p in enumerate(markers):
+        out.append({"name": f"marker{i}", "shape": "sphere", "size": (radius, 0.0, 0.0),
+                    "pos": tuple(map(float, p)), "quat": (1.0, 0.0, 0.0, 0.0)})
+    return out

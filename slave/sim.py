@@ -1,0 +1,306 @@
+"""MuJoCo simulation of the torque-controlled Baxter right arm (DESIGN.md §5 Simulation).
+
+``BaxterSim`` is the robot as the controller sees it: ``step(tau)`` takes the commanded
+joint torques [N·m] (saturated at the URDF effort limits), and ``q`` / ``dq`` are the
+measured right-arm joint angles [rad] / velocities [rad/s]. Like Baxter in torque mode,
+gravity of the *nominal* arm is compensated on top of the command (option); the payload
+is not. Everything else (true distances, contacts, the world state for the synthetic
+Kinect) is ground truth for perception and metrics; the model itself stays inside.
+
+Frames: world = robot base frame [m]. Time: sim time ``t`` [s], advanced by
+``timestep`` per ``step``.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from common.errors import ConfigError
+from common.robot_model import (
+    EFFORT_LIMITS, JOINT_LOWER, JOINT_UPPER, LEFT_ARM_JOINTS, LEFT_NATURAL_POSTURE,
+    NATURAL_POSTURE, PAYLOAD_LINK, RIGHT_ARM_JOINTS,
+)
+from slave.obstacles import ObstaclePath, ObstacleSpec
+from slave.scene import NO_BITS, ROBOT_BITS, arm_body_names, build_spec
+
+log = logging.getLogger(__name__)
+
+DISTANCE_CUTOFF = 3.0  # [m] min_distance() reports this when nothing is closer
+_POINT_BODIES = {  # bodies whose origins are S0..W2 and the EE
+    arm: [f"{arm}_{n}" for n in ("upper_shoulder", "lower_shoulder", "upper_elbow",
+                                 "lower_elbow", "upper_forearm", "lower_forearm", "wrist",
+                                 "gripper")]
+    for arm in ("right", "left")
+}
+_LIMIT_SLACK = 1e-9  # [rad] tolerance on joint limits when validating postures
+
+
+def _posture(values, what: str) -> np.ndarray:
+    q = np.asarray(values, dtype=float)
+    if q.shape != (7,) or not np.all(np.isfinite(q)):
+        raise ConfigError(f"{what} must be 7 finite joint angles [rad], got {values!r}")
+    bad = (q < JOINT_LOWER - _LIMIT_SLACK) | (q > JOINT_UPPER + _LIMIT_SLACK)
+    if bad.any():
+        raise ConfigError(f"{what}: joints {np.flatnonzero(bad).tolist()} outside the URDF limits "
+                          f"[{JOINT_LOWER.round(3).tolist()}, {JOINT_UPPER.round(3).tolist()}]")
+    return q
+
+
+@dataclass
+class SimConfig:
+    timestep: float = 0.001  # [s] one step() = one controller tick (1 kHz)
+    gravity_compensation: bool = True  # nominal-arm compensation, as Baxter in torque mode
+    payload_mass_kg: float = 0.0  # [kg] at reset; set_payload_mass() changes it at run time
+    payload_radius_m: float = 0.04  # [m] solid sphere at the end effector
+    obstacles: Sequence[ObstacleSpec | Mapping[str, Any]] = ()
+    left_arm_posture: Sequence[float] = field(default_factory=lambda: LEFT_NATURAL_POSTURE.tolist())  # [rad]
+    initial_q: Sequence[float] = field(default_factory=lambda: NATURAL_POSTURE.tolist())  # [rad] right arm
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.timestep, (int, float)) and 1e-5 <= self.timestep <= 0.01):
+            raise ConfigError(f"timestep must be in [1e-5, 0.01] s, got {self.timestep!r}")
+        self.timestep = float(self.timestep)
+        self.gravity_compensation = bool(self.gravity_compensation)
+        for name in ("payload_mass_kg", "payload_radius_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
+            setattr(self, name, float(v))
+        if self.payload_radius_m <= 0:
+            raise ConfigError("payload_radius_m must be > 0")
+        obstacles = []
+        for o in self.obstacles:
+            if isinstance(o, Mapping):
+                o = ObstacleSpec(**o)
+            elif not isinstance(o, ObstacleSpec):
+                raise ConfigError(f"obstacles must be ObstacleSpec or mappings, got {type(o).__name__}")
+            obstacles.append(o)
+        names = [o.name for o in obstacles]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"obstacle names must be unique, got {names}")
+        self.obstacles = tuple(obstacles)
+        self.left_arm_posture = tuple(_posture(self.left_arm_posture, "left_arm_posture").tolist())
+        self.initial_q = tuple(_posture(self.initial_q, "initial_q").tolist())
+
+
+class BaxterSim:
+    """The simulated robot. One ``step`` = one ``timestep`` of physics."""
+
+    joint_names = RIGHT_ARM_JOINTS
+    effort_limits = EFFORT_LIMITS
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config if config is not None else SimConfig()
+        self._model = build_spec(self.config).compile()
+        self._data = mujoco.MjData(self._model)
+        m = self._model
+        jids = [m.joint(n).id for n in RIGHT_ARM_JOINTS]
+        if m.nq != 7 or m.nv != 7 or [int(m.jnt_qposadr[j]) for j in jids] != list(range(7)):
+            raise ConfigError("unexpected MuJoCo model layout: the right arm must be the only DOFs")
+        self._payload_body = m.body(PAYLOAD_LINK).id
+        self._payload_geom = m.geom("right_payload").id
+        self._obstacles = {o.name: o for o in self.config.obstacles}
+        self._mocap = {o.name: int(m.body_mocapid[m.body(o.name).id]) for o in self.config.obstacles}
+        self._obs_geoms = np.array([m.geom(o.name).id for o in self.config.obstacles], dtype=int)
+        arm_bodies = {m.body(n).id for n in arm_body_names("right")}
+        self._arm_geoms_base = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in arm_bodies], dtype=int)
+        self._is_obs = np.zeros(m.ngeom, dtype=bool)
+        self._is_obs[self._obs_geoms] = True
+        self._point_bodies = {a: np.array([m.body(n).id for n in b]) for a, b in _POINT_BODIES.items()}
+        self._fromto = np.zeros(6)
+        self.reset()
+        log.info("BaxterSim: %d bodies, %d geoms, dt=%.4g s, gravcomp=%s, %d obstacles",
+                 m.nbody, m.ngeom, m.opt.timestep, self.config.gravity_compensation, len(self._obstacles))
+
+    # -- state ------------------------------------------------------------------------
+    def reset(self, q: Sequence[float] | None = None) -> None:
+        """Back to t = 0: right arm at q (default config.initial_q) at rest, obstacles
+        at the start of their paths (paths re-attached), payload mass from the config."""
+        q0 = _posture(self.config.initial_q if q is None else q, "q")
+        mujoco.mj_resetData(self._model, self._data)
+        self._data.qpos[:] = q0
+        self._paths = {name: o.path for name, o in self._obstacles.items()}
+        self._moving = [(self._mocap[n], p) for n, p in self._paths.items() if len(p.waypoints) > 1]
+        for name, path in self._paths.items():
+            self._data.mocap_pos[self._mocap[name]] = path(0.0)
+        self.set_payload_mass(self.config.payload_mass_kg)
+        self._tau = np.zeros(7)
+        self._saturated = False
+        mujoco.mj_forward(self._model, self._data)
+        self._kin_fresh = True
+
+    @property
+    def t(self) -> float:
+        """Sim time [s]."""
+        return float(self._data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        """(7,) right-arm joint angles [rad]."""
+        return self._data.qpos.copy()
+
+    @property
+    def dq(self) -> np.ndarray:
+        """(7,) right-arm joint velocities [rad/s]."""
+        return self._data.qvel.copy()
+
+    @property
+    def tau(self) -> np.ndarray:
+        """(7,) torque applied in the last step (after saturation) [N·m]."""
+        return self._tau.copy()
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the last step's command exceeded an effort limit."""
+        return self._saturated
+
+    @property
+    def payload_mass(self) -> float:
+        return float(self._model.body_mass[self._payload_body])
+
+    # -- stepping ---------------------------------------------------------------------
+    def step(self, tau: Sequence[float]) -> bool:
+        """Apply torque tau [N·m] (7,) for one timestep; returns True if it was saturated
+        at the effort limits. Scripted obstacles are placed at their path(t) first."""
+        cmd = np.asarray(tau, dtype=float)
+        if cmd.shape != (7,):
+            raise ValueError(f"tau must have shape (7,), got {cmd.shape}")
+        applied = np.clip(cmd, -EFFORT_LIMITS, EFFORT_LIMITS)
+        if not np.isfinite(applied).all():  # NaN survives clip; inf does not
+            raise ValueError(f"tau must be finite, got {cmd.tolist()}")
+        self._saturated = bool((applied != cmd).any())
+        d = self._data
+        d.ctrl[:] = applied
+        self._tau = applied
+        if self._moving:
+            t = d.time
+            for mocap, path in self._moving:
+                d.mocap_pos[mocap] = path(t)
+        mujoco.mj_step(self._model, d)
+        self._kin_fresh = False
+        return self._saturated
+
+    # -- run-time changes -------------------------------------------------------------
+    def set_payload_mass(self, kg: float) -> None:
+        """Attach (kg > 0) or detach (kg = 0) the payload: a solid sphere of
+        config.payload_radius_m at the end effector, not gravity-compensated."""
+        if not (isinstance(kg, (int, float)) and math.isfinite(kg) and kg >= 0):
+            raise ConfigError(f"payload mass must be a finite number >= 0 kg, got {kg!r}")
+        m = self._model
+        r = self.config.payload_radius_m
+        m.body_mass[self._payload_body] = kg
+        m.body_inertia[self._payload_body] = 0.4 * kg * r * r  # solid sphere
+        present = kg > 0
+        m.geom_contype[self._payload_geom], m.geom_conaffinity[self._payload_geom] = (
+            ROBOT_BITS if present else NO_BITS)
+        m.geom_rgba[self._payload_geom, 3] = 1.0 if present else 0.0
+        self._arm_geoms = (self._arm_geoms_base if present else
+                           self._arm_geoms_base[self._arm_geoms_base != self._payload_geom])
+        self._is_arm = np.zeros(m.ngeom, dtype=bool)
+        self._is_arm[self._arm_geoms] = True
+
+    def set_obstacle_position(self, name: str, pos: Sequence[float]) -> None:
+        """Move an obstacle to pos [m]; this detaches it from its path until reset()."""
+        if name not in self._mocap:
+            raise ConfigError(f"unknown obstacle {name!r}; valid: {sorted(self._mocap)}")
+        p = np.asarray(pos, dtype=float)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ConfigError(f"obstacle position must be 3 finite numbers [m], got {pos!r}")
+        self._paths[name] = ObstaclePath.fixed(p)
+        self._moving = [(mc, pa) for mc, pa in self._moving if mc != self._mocap[name]]
+        self._data.mocap_pos[self._mocap[name]] = p
+        self._kin_fresh = False
+
+    # -- ground truth -----------------------------------------------------------------
+    def _sync(self) -> None:
+        # after mj_step the poses are those of the step's start; refresh for queries
+        if not self._kin_fresh:
+            mujoco.mj_kinematics(self._model, self._data)
+            self._kin_fresh = True
+
+    def contacts(self) -> int:
+        """Arm–obstacle contacts found in the last step (right arm incl. gripper and
+        an attached payload; evaluated at the step's start state)."""
+        d = self._data
+        if d.ncon == 0 or self._obs_geoms.size == 0:
+            return 0
+        g = d.contact.geom[: d.ncon]
+        a, o = self._is_arm[g], self._is_obs[g]
+        return int(((a[:, 0] & o[:, 1]) | (a[:, 1] & o[:, 0])).sum())
+
+    def closest_points(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """(p on arm, p on obstacle, signed distance) [m] of the closest arm–obstacle
+        pair at the current state (negative = penetration), None without obstacles.
+        Beyond DISTANCE_CUTOFF the distance is the cutoff and the points are unset."""
+        if self._obs_geoms.size == 0:
+            return None
+        self._sync()
+        m, d, ft = self._model, self._data, self._fromto
+        best, best_ft = DISTANCE_CUTOFF, np.full(6, np.nan)
+        for ga in self._arm_geoms:
+            for go in self._obs_geoms:
+                ft[:] = 0.0
+                dist = mujoco.mj_geomDistance(m, d, int(ga), int(go), DISTANCE_CUTOFF, ft)
+                if dist < best:
+                    best, best_ft = dist, ft.copy()
+        return best_ft[:3], best_ft[3:], float(best)
+
+    def min_distance(self) -> float:
+        """True arm–obstacle distance [m] (signed), math.inf without obstacles."""
+        cp = self.closest_points()
+        return math.inf if cp is None else cp[2]
+
+    def joint_points(self, arm: str = "right") -> np.ndarray:
+        """(8, 3) S0..W2 joint origins and EE of an arm [m], from the sim's kinematics."""
+        if arm not in self._point_bodies:
+            raise ConfigError(f"unknown arm {arm!r}; valid: {sorted(self._point_bodies)}")
+        self._sync()
+        return self._data.xpos[self._point_bodies[arm]].copy()
+
+    def world_state(self) -> dict[str, Any]:
+        """Ground truth for the synthetic sensor, plain Python types (lists, floats):
+        ``t`` [s]; ``arms``: {"right"|"left": {"joints", "q" [rad], "points" 8x3 [m]}};
+        ``head_pan`` [rad]; ``obstacles``: [{"name", "shape", "size" [m], "pos" [m],
+        "quat" (w,x,y,z)}]; ``payload_mass_kg``; ``payload_radius_m``."""
+        self._sync()
+        d = self._data
+        obstacles = []
+        for name, o in self._obstacles.items():
+            mc = self._mocap[name]
+            obstacles.append({"name": name, "shape": o.shape, "size": list(o.size),
+                              "pos": d.mocap_pos[mc].tolist(), "quat": d.mocap_quat[mc].tolist()})
+        return {
+            "t": self.t,
+            "arms": {
+                "right": {"joints": list(RIGHT_ARM_JOINTS), "q": d.qpos.tolist(),
+                          "points": self.joint_points("right").tolist()},
+                "left": {"joints": list(LEFT_ARM_JOINTS), "q": list(self.config.left_arm_posture),
+                         "points": self.joint_points("left").tolist()},
+            },
+            "head_pan": 0.0,
+            "obstacles": obstacles,
+            "payload_mass_kg": self.payload_mass,
+            "payload_radius_m": self.config.payload_radius_m,
+        }
+
+
+def bench_step_us(steps: int = 5000, with_obstacle: bool = True) -> float:
+    """Mean wall time of one BaxterSim.step [µs] (zero torque, one moving obstacle)."""
+    obstacles = ()
+    if with_obstacle:
+        obstacles = (ObstacleSpec("bench_ball", "sphere", (0.08,),
+                                  ObstaclePath([(0.0, (0.9, -0.3, 0.3)), (10.0, (0.6, -0.3, 0.3))])),)
+    sim = BaxterSim(SimConfig(payload_mass_kg=1.3, obstacles=obstacles))
+    tau = np.zeros(7)
+    for _ in range(200):
+        sim.step(tau)
+    start = time.perf_counter()
+    for _ in range(steps):
+        sim.step(tau)
+    return (time.perf_counter() - start) / steps * 1e6

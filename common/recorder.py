@@ -1,0 +1,202 @@
+"""The recorder: a bus tap that writes every payload to MCAP (DESIGN.md §8).
+
+Transport callbacks (Zenoh delivers them on its own threads) only enqueue
+``(topic, bytes, recv_ns)``; one writer thread validates each payload against its
+topic's type and writes it, so a slow disk or a burst never blocks the transport.
+``log_time`` is the receive time at the recorder (the bus clock at the tap).
+
+A payload that fails validation is not written to its channel: it is counted as
+rejected (per topic and reason, in the ``counts`` metadata) and reported once per
+(topic, reason) on ``recorder/event``, then at most once a second with the running count.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+
+from common.bus import Bus
+from common.errors import MessageError, RecordingError
+from common.messages import Event, Message, type_for_topic
+from common.recording import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S, RecordingWriter
+
+log = logging.getLogger(__name__)
+
+EVENT_TOPIC = "recorder/event"
+_STOP = object()
+
+
+class Recorder:
+    """Records ``telerobot/<robot>/<pattern>`` of ``bus`` into the MCAP file ``path``.
+
+    ``threaded=False`` writes in the caller's thread under a lock (in-process runtime,
+    where taps fire synchronously and determinism matters more than decoupling).
+    Use as a context manager, or call :meth:`close`; the file is always finished.
+    """
+
+    def __init__(self, bus: Bus, path: str, metadata: dict | None = None, pattern: str = "**", *,
+                 threaded: bool = True, validate: bool = True, publish_events: bool = True,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE,  # [bytes]
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,  # [s]
+                 max_queue: int = 2_000_000) -> None:
+        self.bus = bus
+        self.path = path
+        self.pattern = pattern
+        self.validate = validate
+        meta = {"robot": getattr(bus, "robot", "baxter"), "topics": pattern}
+        meta.update(metadata or {})
+        self.writer = RecordingWriter(path, metadata=meta, chunk_size=chunk_size,
+                                      flush_interval_s=flush_interval_s)
+        self._types: dict[str, type[Message] | None] = {}
+        self._event_pub = bus.publisher(EVENT_TOPIC) if publish_events else None
+        self._reported: dict[tuple[str, str], float] = {}
+        self.rejected: Counter[str] = Counter()  # per reason, all topics
+        self.dropped = 0  # payloads lost to a full queue (should stay 0)
+        self.max_backlog = 0
+        self._error: BaseException | None = None
+        self._closed = False
+        self._lock = threading.Lock()
+        self._threaded = threaded
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._max_queue = max_queue
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+            self._thread.start()
+        bus.tap(self._on_payload, pattern)
+        log.info("recording %s of robot %s into %s", pattern, meta["robot"], path)
+
+    # -- transport side (any thread) ------------------------------------------------
+    def _on_payload(self, topic: str, data: bytes, recv_ns: int) -> None:
+        if self._closed:
+            return
+        if not self._threaded:
+            with self._lock:
+                if not self._closed:
+                    self._handle(topic, data, recv_ns)
+            return
+        if self._q.qsize() >= self._max_queue:
+            self.dropped += 1
+            return
+        self._q.put((topic, data, recv_ns))
+
+    # -- writer side ------------------------------------------------------------------
+    def _run(self) -> None:
+        w = self.writer
+        timeout = w.flush_interval_s / 4
+        try:
+            while True:
+                try:
+                    item = self._q.get(timeout=timeout)
+                except queue.Empty:
+                    w.maybe_flush()
+                    continue
+                if item is _STOP:
+                    break
+                if callable(item):  # a wait_idle marker
+                    item()
+                    continue
+                self._handle(*item)
+                backlog = self._q.qsize()
+                if backlog > self.max_backlog:
+                    self.max_backlog = backlog
+        except BaseException as exc:  # disk full, ...: keep it for close() to raise
+            self._error = exc
+            log.error("recorder writer stopped: %s", exc)
+
+    def _handle(self, topic: str, data: bytes, recv_ns: int) -> None:
+        if self.validate:
+            mtype = self._types.get(topic, Message)
+            if mtype is Message:
+                try:
+                    mtype = type_for_topic(topic)
+                except MessageError:
+                    mtype = None
+                self._types[topic] = mtype
+            if mtype is None:
+                self._reject(topic, "unknown topic", f"no message type for {topic!r}")
+                return
+            try:
+                mtype.from_bytes(data)
+            except MessageError as err:
+                self._reject(topic, err.reason, str(err))
+                return
+        if not self.writer.write(topic, data, recv_ns):
+            self._reject(topic, "unreadable", "seq/stamp_ns unreadable", count=False)
+
+    def _reject(self, topic: str, reason: str, detail: str, count: bool = True) -> None:
+        if count:
+            self.writer.reject(topic, reason)
+        self.rejected[reason] += 1
+        key = (topic, reason)
+        now = time.monotonic()
+        last = self._reported.get(key)
+        if last is not None and now - last < 1.0:
+            return
+        self._reported[key] = now
+        n = self.writer.rejected[topic][reason] or self.writer.tracker.unreadable[topic]
+        if last is None:
+            log.warning("recorder rejected a message on %s: %s (logged once per reason)", topic, detail)
+        if self._event_pub is not None and topic != EVENT_TOPIC:
+            try:
+                self._event_pub.publish(Event(node="recorder", kind="rejected", reason=reason[:256],
+                                              detail=f"{topic}: {detail} ({n} so far)"[:4096]))
+            except Exception as exc:  # the bus may be closing: counting matters, the event less
+                log.debug("could not publish recorder event: %s", exc)
+
+    # -- control ------------------------------------------------------------------------
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """Wait until every payload received so far is written (tests, shutdown)."""
+        if not self._threaded:
+            return True
+        done = threading.Event()
+        self._q.put(done.set)  # a marker: the writer thread reaches it after what came before
+        return done.wait(timeout_s)
+
+    def counts(self) -> dict:
+        c = self.writer.counts()
+        c["dropped"] = self.dropped
+        return c
+
+    def close(self, timeout_s: float = 30.0) -> dict:
+        """Stop recording, write the rest, finish the file; returns :meth:`counts`."""
+        if self._closed:
+            return self.counts()
+        self._closed = True
+        if self._thread is not None:
+            self._q.put(_STOP)
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                log.error("recorder writer did not drain within %.0f s; finishing the file anyway", timeout_s)
+        with self._lock:
+            if self.dropped:
+                self.writer.add_metadata("recorder", {"dropped": self.dropped})
+            self.writer.close()
+        if self._error is not None:
+            raise RecordingError(f"recording {self.path!r} failed: {self._error}") from self._error
+        return self.counts()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def format_counts(counts: dict) -> str:
+    """Human summary of :meth:`Recorder.counts` for the CLI."""
+    lines = [f"{counts.get('total', 0)} messages"]
+    gaps = counts.get("seq_gaps", {})
+    for topic, n in counts.get("messages", {}).items():
+        lines.append(f"  {topic:28s} {n:9d} messages  {gaps.get(topic, 0):6d} seq gaps")
+    for topic, reasons in counts.get("rejected", {}).items():
+        for reason, n in reasons.items():
+            lines.append(f"  {topic:28s} {n:9d} rejected ({reason})")
+    for topic, n in counts.get("unreadable", {}).items():
+        lines.append(f"  {topic:28s} {n:9d} unreadable")
+    if counts.get("dropped"):
+        lines.append(f"  {counts['dropped']} payloads dropped (recorder queue full)")
+    return "\n".join(lines)
+

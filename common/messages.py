@@ -144,6 +144,15 @@ class Superpixels(Message):
     labels: np.ndarray = F(S.ivec(100_000, 0, 2, "0 background, 1 robot, 2 obstacle"),
                            np.zeros(0, dtype=np.int64))
 
+    @classmethod
+    def from_dict(cls, d: Any):
+        msg = super().from_dict(d)
+        n = len(msg.centroids)
+        if len(msg.sizes) != n or len(msg.labels) != n:
+            raise MessageError(cls.TYPE, "labels", "wrong shape",
+                               f"{n} centroids, {len(msg.sizes)} sizes, {len(msg.labels)} labels")
+        return msg
+
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class DepthImage(Message):

@@ -208,7 +208,12 @@ def mat(cols: int, max_rows: int = 100_000, lo: float | None = None, hi: float |
         a = _float_array(x, f"rows of {cols} numbers")
         return _finite_ro(a, lo, hi)
 
-    row = {"type": "array", "items": {"type": "number"}, "minItems": cols, "maxItems": cols}
+    item: dict = {"type": "number"}
+    if lo is not None:
+        item["minimum"] = lo
+    if hi is not None:
+        item["maximum"] = hi
+    row = {"type": "array", "items": item, "minItems": cols, "maxItems": cols}
     sch = {"type": "array", "items": row, "maxItems": max_rows}
     if desc:
         sch["description"] = desc

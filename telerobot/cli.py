@@ -20,10 +20,6 @@ COMMANDS = (
 EXIT_USAGE = 2
 
 
-class UsageError(ConfigError):
-    """A command-line value is invalid: exit status 2."""
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="telerobot",
@@ -48,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args) or 0)
-    except UsageError as exc:
+    except ConfigError as exc:  # unknown scenario, --set key or bad value: a usage error
         parser.exit(EXIT_USAGE, f"telerobot {args.command}: error: {exc}\n")
     except KeyboardInterrupt:
         print(f"telerobot {args.command}: interrupted", file=sys.stderr)

@@ -1,0 +1,189 @@
+"""The slave node: Baxter simulation plus the paper's controller, wired to the bus.
+
+Per 1 ms tick: read the newest command and collision info (latest-wins), apply the
+watchdogs, run the controller on the measured ``q``/``dq`` (never the sim's model),
+step the sim with the torque, move the obstacles along their paths, and publish
+``slave/state`` (every ``state_decimation`` ticks), ``world/state`` (60 Hz),
+``slave/learning`` (10 Hz) and, with ``perception.source = "truth"``,
+``perception/collision`` from the sim geometry (30 Hz).
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from common.config import digest, from_dict
+from common.messages import (NO_OBSTACLE_DISTANCE_M, ArmCollision, CollisionInfo, Learning, MasterCommand,
+                             Obstacle, SlaveState, WorldState)
+from common.node import Inbox, Node, Outbox, Sub
+from common.scenario import Scenario
+from slave.config import ControllerConfig, SimSection, SlaveConfig, obstacles_from_list
+from slave.controller import make_controller
+from slave.sim import BaxterSim, SimConfig
+
+log = logging.getLogger(__name__)
+
+
+class SlaveNode(Node):
+    name = "slave"
+
+    def __init__(self, slave: SlaveConfig, controller: ControllerConfig, sim: SimSection,
+                 obstacles=(), collision_source: str = "kinect") -> None:
+        self.cfg = slave
+        self.ccfg = controller
+        self.simcfg = sim
+        self.rate_hz = slave.rate_hz
+        self.collision_source = collision_source
+        self.sim = BaxterSim(SimConfig(timestep=1.0 / slave.rate_hz, gravity_compensation=sim.gravity_compensation,
+                                       payload_mass_kg=sim.payload_at(0.0), obstacles=tuple(obstacles)))
+        self.obstacles = tuple(obstacles)
+        self.controller = make_controller(controller, self.sim.q.copy())
+        self._digest = digest({"slave": slave, "controller": controller, "sim": sim})
+        self._tick = 0
+        self._world_every = max(1, int(round(slave.rate_hz / slave.world_rate_hz)))
+        self._learn_every = max(1, int(round(slave.rate_hz / slave.learning_rate_hz)))
+        self._truth_every = max(1, int(round(slave.rate_hz / slave.truth_rate_hz)))
+        self._payload = sim.payload_at(0.0)
+        self._cmd: MasterCommand | None = None
+        self._cmd_ns: int | None = None
+        self._col: CollisionInfo | None = None
+        self._col_ns: int | None = None
+        self._holding = False
+        self.holds = 0
+        self._world_min = NO_OBSTACLE_DISTANCE_M
+        self.min_distance = NO_OBSTACLE_DISTANCE_M
+        self.contact_steps = 0
+        self.saturated_steps = 0
+        self._start_ns = 0
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> "SlaveNode":
+        source = sc.section("perception").get("source", "kinect")
+        return cls(from_dict(SlaveConfig, sc.section("slave"), "slave"),
+                   from_dict(ControllerConfig, sc.section("controller"), "controller"),
+                   from_dict(SimSection, sc.section("sim"), "sim"),
+                   obstacles_from_list(sc.section("obstacles")), collision_source=source)
+
+    # -- node interface -----------------------------------------------------------
+    def subscriptions(self) -> list[Sub]:
+        subs = [Sub("master/command", "latest")]
+        if self.collision_source != "none":
+            subs.append(Sub("perception/collision", "latest"))
+        return subs
+
+    def publications(self) -> list[str]:
+        pubs = ["slave/state", "world/state", "slave/learning"]
+        if self.collision_source == "truth":
+            pubs.append("perception/collision")
+        return pubs
+
+    def config_digest(self) -> str:
+        return self._digest
+
+    def start(self, now_ns: int) -> Outbox:
+        self._start_ns = now_ns
+        self._place_obstacles(0.0)
+        return [("world/state", self._world_state())]
+
+    def step(self, now_ns: int, inbox: Inbox) -> Outbox:
+        out: Outbox = []
+        t = self.sim.t
+        for msg in inbox.new("master/command"):
+            self._cmd, self._cmd_ns = msg, now_ns
+        if self.collision_source != "none":
+            for msg in inbox.new("perception/collision"):
+                self._col, self._col_ns = msg, now_ns
+        out.extend(self._watchdogs(now_ns))
+
+        q, dq = self.sim.q, self.sim.dq
+        tau = self.controller.step(t, q, dq, self._cmd, self._col, holding=self._holding)
+        payload = self.simcfg.payload_at(t)
+        if payload != self._payload:
+            self.sim.set_payload_mass(payload)
+            self._payload = payload
+            out.append(self.event("info", "payload", f"payload {payload:.3f} kg at t={t:.3f} s"))
+        saturated = self.sim.step(tau)
+        self._place_obstacles(self.sim.t)
+        contacts = self.sim.contacts() if self.obstacles else 0
+        if contacts:
+            self.contact_steps += 1
+        if saturated:
+            self.saturated_steps += 1
+        if self.obstacles:
+            d = self.sim.min_distance()
+            self._world_min = min(self._world_min, d)
+            self.min_distance = min(self.min_distance, d)
+
+        self._tick += 1
+        if self._tick % self.cfg.state_decimation == 0:
+            out.append(("slave/state", self._state(q, dq, tau, saturated)))
+        if self._tick % self._world_every == 0:
+            out.append(("world/state", self._world_state()))
+        if self._tick % self._learn_every == 0:
+            learning = self.controller.learning(self.sim.t)
+            if learning is not None:
+                out.append(("slave/learning", learning))
+        if self.collision_source == "truth" and self._tick % self._truth_every == 0:
+            out.append(("perception/collision", self._truth_collision(now_ns)))
+        return out
+
+    def metrics(self) -> dict:
+        return {"holds": self.holds, "contacts": self.contact_steps, "saturated_steps": self.saturated_steps,
+                "min_distance_m": self.min_distance}
+
+    # -- pieces -------------------------------------------------------------------
+    def _watchdogs(self, now_ns: int) -> Outbox:
+        """Command and perception watchdogs: hold the last target while inputs are stale."""
+        cmd_stale = self._cmd is not None and now_ns - self._cmd_ns > self.cfg.command_timeout_s * 1e9
+        per_stale = (self.collision_source != "none" and self.cfg.hold_on_stale_perception
+                     and now_ns - (self._col_ns if self._col_ns is not None else self._start_ns)
+                     > self.cfg.perception_timeout_s * 1e9)
+        self._stale_cmd, self._stale_per = cmd_stale, per_stale
+        hold = cmd_stale or per_stale
+        out: Outbox = []
+        if hold and not self._holding:
+            self.holds += 1
+            why = ", ".join(w for w, s in (("no master/command", cmd_stale),
+                                           ("no perception/collision", per_stale)) if s)
+            out.append(self.event("hold", "watchdog", f"{why} for more than the timeout; holding the last target"))
+        elif self._holding and not hold:
+            out.append(self.event("resume", "watchdog", "inputs fresh again"))
+        self._holding = hold
+        return out
+
+    def _place_obstacles(self, t: float) -> None:
+        for ob in self.obstacles:
+            self.sim.set_obstacle_position(ob.name, ob.path(t))
+
+    def _state(self, q, dq, tau, saturated: bool) -> SlaveState:
+        c = self.controller
+        return SlaveState(
+            t=self.sim.t, q=q, dq=dq, tau=tau, q_d=c.q_d, dq_d=c.dq_d, e_theta=q - c.q_d, rho=c.rho,
+            q_p=c.q_p, x_e=c.x_e, x_d=c.x_d, alpha=c.alpha, d=c.d,
+            cmd_seq=self._cmd.seq if self._cmd is not None else 0,
+            collision_seq=self._col.seq if self._col is not None else 0,
+            holding=self._holding, stale_command=self._stale_cmd, stale_perception=self._stale_per,
+            saturated=bool(saturated))
+
+    def _world_state(self) -> WorldState:
+        ws = self.sim.world_state()
+        obstacles = tuple(
+            Obstacle(name=o["name"], shape=o["shape"], size=np.resize(np.asarray(o["size"], float), 3)
+                     if len(o["size"]) < 3 else np.asarray(o["size"], float),
+                     pos=np.asarray(o["pos"], float), quat=np.asarray(o["quat"], float))
+            for o in ws["obstacles"])
+        window, self._world_min = self._world_min, NO_OBSTACLE_DISTANCE_M
+        now_d = self.sim.min_distance() if self.obstacles else NO_OBSTACLE_DISTANCE_M
+        return WorldState(t=self.sim.t, q_right=ws["q_right"], q_left=ws["q_left"], obstacles=obstacles,
+                          payload_kg=self._payload, min_distance=min(now_d, NO_OBSTACLE_DISTANCE_M),
+                          min_distance_window=min(window, now_d, NO_OBSTACLE_DISTANCE_M),
+                          contacts_total=self.contact_steps)
+
+    def _truth_collision(self, now_ns: int) -> CollisionInfo:
+        if not self.obstacles:
+            return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": ArmCollision()})
+        p_cr, p_co, d, links_above = self.sim.closest_points()
+        arm = ArmCollision(p_cr=p_cr, p_co=p_co, d=float(min(max(d, 0.0), NO_OBSTACLE_DISTANCE_M)),
+                           links_above=int(links_above), obstacle=bool(d < NO_OBSTACLE_DISTANCE_M))
+        return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": arm})

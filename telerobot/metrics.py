@@ -1,0 +1,161 @@
+"""The metrics every run writes (DESIGN.md §10), computed from a recording.
+
+One code path for both runtimes: ``telerobot run`` computes them from the MCAP it just
+wrote, ``telerobot report`` from any recording (in-process or distributed). All values
+are SI; keys that do not apply to a run (no obstacle, no periodic input) are left out
+rather than filled with placeholders.
+"""
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from common.recording import Recording
+
+ENVELOPE_RATIO_LIMIT = 1.0  # a sample with |e_i|/rho >= 1 is an envelope violation
+RESTORE_TOL_RAD = 0.05  # [rad] posture "restored": max |q - q_p| below this
+
+
+def _config(rec: Recording) -> dict:
+    meta = rec.metadata.get("telerobot", {})
+    cfg = meta.get("config", {})
+    if isinstance(cfg, str):
+        try:
+            cfg = json.loads(cfg)
+        except json.JSONDecodeError:
+            cfg = {}
+    return cfg if isinstance(cfg, dict) else {}
+
+
+def _period_s(cfg: dict) -> float | None:
+    m = cfg.get("metrics", {}) or {}
+    if "period_s" in m:
+        return float(m["period_s"])
+    master = cfg.get("master", {}) or {}
+    if master.get("input") in ("ellipse",) and "period_s" in master:
+        return float(master["period_s"])
+    if master.get("input") == "ellipse":
+        return 2.5
+    return None
+
+
+def cycle_rms(t: np.ndarray, e: np.ndarray, period_s: float) -> list[float]:
+    """RMS of the joint-error norm over each complete period [rad]."""
+    if len(t) == 0:
+        return []
+    n_cycles = int(math.floor((t[-1] - t[0]) / period_s + 1e-9))
+    norms2 = np.sum(e * e, axis=1)
+    out = []
+    for k in range(n_cycles):
+        m = (t >= t[0] + k * period_s) & (t < t[0] + (k + 1) * period_s)
+        if m.any():
+            out.append(float(np.sqrt(norms2[m].mean())))
+    return out
+
+
+def restore_time(t_state: np.ndarray, q: np.ndarray, q_p: np.ndarray, t_world: np.ndarray,
+                 d_true: np.ndarray, d_o: float) -> float | None:
+    """Seconds from the obstacle last leaving beyond d_o to the posture within tolerance of q_p."""
+    if len(t_world) == 0:
+        return None
+    near = d_true < d_o
+    if not near.any():
+        return None
+    last_near = int(np.nonzero(near)[0][-1])
+    if last_near + 1 >= len(t_world):
+        return None  # never left
+    t_left = float(t_world[last_near + 1])
+    dev = np.max(np.abs(q - q_p), axis=1)
+    after = t_state >= t_left
+    if not after.any():
+        return None
+    ok = dev[after] < RESTORE_TOL_RAD
+    ts = t_state[after]
+    # restored = from some time on it stays within tolerance until the end
+    bad = np.nonzero(~ok)[0]
+    if len(bad) == 0:
+        return 0.0
+    if bad[-1] + 1 >= len(ts):
+        return float("inf")
+    return float(ts[bad[-1] + 1] - t_left)
+
+
+def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
+    """metrics.json for a recording."""
+    cfg = _config(rec)
+    m: dict[str, Any] = {}
+    st = rec.series("slave/state") if "slave/state" in rec.topics() else {}
+    if st and len(st.get("t", [])):
+        t = st["t"]
+        m["duration_s"] = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+        ee = np.linalg.norm(st["x_d"] - st["x_e"], axis=1)
+        m["ee_error_rms_m"] = float(np.sqrt(np.mean(ee ** 2)))
+        m["ee_error_max_m"] = float(ee.max())
+        e = st["e_theta"]
+        m["joint_error_rms_rad"] = np.sqrt(np.mean(e ** 2, axis=0)).tolist()
+        rho = st["rho"]
+        has_env = rho > 0
+        if has_env.any():
+            ratio = np.max(np.abs(e[has_env]), axis=1) / rho[has_env]
+            m["envelope_ratio_max"] = float(ratio.max())
+            m["envelope_violations"] = int(np.count_nonzero(ratio >= ENVELOPE_RATIO_LIMIT))
+        period = _period_s(cfg)
+        if period:
+            m["cycle_rms_rad"] = cycle_rms(t, e, period)
+        m["holds_in_state"] = int(np.count_nonzero(np.diff(st["holding"].astype(int)) == 1)) \
+            + int(bool(st["holding"][0]))
+        m["saturated_samples"] = int(np.count_nonzero(st["saturated"]))
+    else:
+        m["duration_s"] = rec.duration_s
+    if wall_s is not None:
+        m["wall_s"] = float(wall_s)
+        m["realtime_factor"] = float(m["duration_s"] / wall_s) if wall_s > 0 else float("inf")
+
+    obstacles = cfg.get("obstacles") or []
+    ws = rec.series("world/state") if "world/state" in rec.topics() else {}
+    if ws and len(ws.get("t", [])):
+        m["contacts"] = int(ws["contacts_total"][-1])
+        if obstacles:
+            m["min_distance_m"] = float(min(ws["min_distance_window"].min(), ws["min_distance"].min()))
+    if obstacles and st and ws and len(ws.get("t", [])):
+        d_o = float(((cfg.get("controller") or {}).get("kinematic") or {}).get("d_o", 0.25))
+        near = ws["min_distance"] < d_o
+        if near.any():
+            t0, t1 = float(ws["t"][np.nonzero(near)[0][0]]), float(ws["t"][np.nonzero(near)[0][-1]])
+            sel = (st["t"] >= t0) & (st["t"] <= t1)
+            if sel.any():
+                dev = np.linalg.norm(st["x_d"][sel] - st["x_e"][sel], axis=1)
+                m["ee_deviation_max_m"] = float(dev.max())
+            rt = restore_time(st["t"], st["q"], st["q_p"], ws["t"], ws["min_distance"], d_o)
+            if rt is not None:
+                m["restore_time_s"] = rt
+
+    counts = rec.metadata.get("counts", {})
+    m["messages"] = dict(counts.get("messages", rec.counts))
+    m["seq_gaps"] = dict(counts.get("seq_gaps", {}))
+    rejected: dict[str, int] = {}
+    holds = 0
+    events = [t for t in rec.topics() if t.endswith("/event")]
+    for _, _, ev in rec.messages(events):
+        if ev.kind == "rejected":
+            rejected[ev.reason] = rejected.get(ev.reason, 0) + 1
+        elif ev.kind == "hold":
+            holds += 1
+    m["rejected"] = rejected
+    m["holds"] = holds
+    return _clean(m)
+
+
+def _clean(v: Any) -> Any:
+    """JSON-safe: inf (e.g. never restored) becomes a string, NaN is kept out."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_clean(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else "nan"
+    return v
+

@@ -1,0 +1,110 @@
+"""The in-process bus: sim-time delay, seeded jitter and loss, receive semantics, rejections."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.errors import ConfigError, MessageError
+from common.inproc_bus import InProcessBus, LinkSpec
+from common.messages import MasterCommand
+
+MS = 1_000_000
+
+
+def _cmd(x: float) -> MasterCommand:
+    return MasterCommand(x_d=np.array([x, 0.0, 0.0]))
+
+
+def test_delivery_waits_for_the_configured_delay_in_sim_time():
+    bus = InProcessBus({"master/command": {"ms": 20}})
+    sub = bus.subscribe("master/command", mode="fifo")
+    pub = bus.publisher("master/command")
+    bus.advance(5 * MS)
+    pub.publish(_cmd(1.0))
+    bus.advance(24 * MS)
+    assert sub.take() == []  # 19 ms after publishing: not yet
+    bus.advance(25 * MS)
+    got = sub.take()
+    assert len(got) == 1 and got[0].stamp_ns == 5 * MS and got[0].seq == 1
+    assert sub.last_recv_ns == 25 * MS
+
+
+def test_loss_rate_is_statistically_right_and_seeded():
+    n, p = 20_000, 0.1
+    counts = []
+    for seed in (1, 1, 2):
+        bus = InProcessBus({"master/command": {"loss": p}}, seed=seed)
+        sub = bus.subscribe("master/command", mode="fifo")
+        pub = bus.publisher("master/command")
+        for _ in range(n):
+            pub.publish(_cmd(0.0))
+        counts.append(len(sub.take()))
+    assert counts[0] == counts[1]  # same seed, same drops
+    # binomial: 5 sigma bounds
+    sigma = math.sqrt(n * p * (1 - p))
+    for c in counts:
+        assert abs((n - c) - n * p) < 5 * sigma
+
+
+def test_jitter_spreads_delivery_around_the_mean_delay():
+    bus = InProcessBus({"slave/state": {"ms": 50, "jitter_ms": 5}}, seed=3)
+    sub = bus.subscribe("slave/state", mode="fifo")
+    pub = bus.publisher("slave/state")
+    from common.messages import SlaveState
+    for _ in range(2000):
+        pub.publish(SlaveState())
+    arrivals = []
+    for t in range(0, 100 * MS, MS // 10):
+        bus.advance(t)
+        arrivals += [t] * len(sub.take())
+    a = np.array(arrivals) / MS
+    assert len(a) == 2000
+    assert abs(a.mean() - 50.0) < 0.5 and 3.5 < a.std() < 6.5
+
+
+def test_latest_wins_discards_stale_and_fifo_keeps_all():
+    bus = InProcessBus()
+    latest = bus.subscribe("master/command", mode="latest")
+    fifo = bus.subscribe("master/command", mode="fifo")
+    pub = bus.publisher("master/command")
+    for i in range(5):
+        pub.publish(_cmd(float(i)))
+    got = latest.take()
+    assert len(got) == 1 and got[0].x_d[0] == 4.0
+    assert [m.seq for m in fifo.take()] == [1, 2, 3, 4, 5]
+    # an older seq arriving late (reordering) is stale for latest-wins
+    old = _cmd(9.0).stamped(2, 0).to_bytes()
+    bus.send_raw("master/command", old)
+    assert latest.take() == [] and latest.stale == 1
+
+
+def test_garbage_is_rejected_counted_and_reported_and_the_bus_keeps_working():
+    bus = InProcessBus()
+    seen: list[MessageError] = []
+    sub = bus.subscribe("master/command", mode="fifo", on_reject=lambda t, e: seen.append(e))
+    bus.send_raw("master/command", b"\x00garbage")
+    bus.send_raw("master/command", _cmd(float("nan")).to_bytes())
+    bus.publisher("master/command").publish(_cmd(1.0))
+    got = sub.take()
+    assert len(got) == 1 and got[0].x_d[0] == 1.0
+    assert sum(sub.rejected.values()) == 2 and len(seen) == 2
+    assert {e.reason for e in seen} == {"not msgpack", "not finite"}
+
+
+def test_taps_see_every_payload_undelayed():
+    bus = InProcessBus({"master/command": {"ms": 100, "loss": 0.5}}, seed=0)
+    tapped = []
+    bus.tap(lambda topic, data, now: tapped.append((topic, now)))
+    pub = bus.publisher("master/command")
+    for _ in range(100):
+        pub.publish(_cmd(0.0))
+    assert len(tapped) == 100 and all(now == 0 for _, now in tapped)
+
+
+def test_bad_link_specs_are_config_errors():
+    for bad in ({"ms": -1}, {"loss": 1.5}, {"jitter": 3}, {"ms": float("nan")}, 5):
+        with pytest.raises(ConfigError):
+            InProcessBus({"master/command": bad})
+    assert LinkSpec.parse("x", {"ms": 3}).ms == 3

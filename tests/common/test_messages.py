@@ -1,0 +1,174 @@
+"""Every message type round-trips; every malformed input raises the one typed error."""
+from __future__ import annotations
+
+import dataclasses
+
+import jsonschema
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from common import schema as S
+from common.errors import MessageError
+from common.messages import MESSAGE_TYPES, TOPIC_TYPES, Message, type_for_topic
+
+
+def _strategy_for(spec: S.Spec):
+    """A hypothesis strategy producing valid plain (msgpack-level) values for a spec's schema."""
+    return _from_schema(spec.schema)
+
+
+def _from_schema(sch: dict):
+    t = sch.get("type")
+    if "enum" in sch:
+        return st.sampled_from(sch["enum"])
+    if t == "number":
+        lo = sch.get("minimum", -1e6)
+        hi = sch.get("maximum", 1e6)
+        return st.floats(min_value=max(lo, -1e6), max_value=min(hi, 1e6), allow_nan=False, allow_infinity=False)
+    if t == "integer":
+        lo = sch.get("minimum", 0)
+        hi = min(sch.get("maximum", 2**62), 2**62)
+        return st.integers(min_value=lo, max_value=hi)
+    if t == "boolean":
+        return st.booleans()
+    if t == "string" and sch.get("contentEncoding") == "base64":
+        return st.binary(max_size=64)
+    if t == "string":
+        return st.text(max_size=min(sch.get("maxLength", 32), 32))
+    if t == "array":
+        n_min = sch.get("minItems", 0)
+        n_max = min(sch.get("maxItems", 8), 8)
+        return st.lists(_from_schema(sch["items"]), min_size=n_min, max_size=max(n_min, n_max))
+    if t == "object" and "required" in sch:
+        return st.fixed_dictionaries({k: _from_schema(v) for k, v in sch["properties"].items()})
+    if t == "object":  # keyed records: any subset of the keys
+        props = sch["properties"]
+        return st.dictionaries(st.sampled_from(sorted(props)), _from_schema(next(iter(props.values()))),
+                               max_size=len(props))
+    raise AssertionError(f"no strategy for {sch}")
+
+
+def _valid_dicts(cls: type[Message]):
+    specs = {f.name: f.metadata["spec"] for f in dataclasses.fields(cls)}
+    strategies = {k: _strategy_for(s) for k, s in specs.items()}
+    strategies["v"] = st.just(cls.VERSION)
+    return st.fixed_dictionaries(strategies)
+
+
+def _fixup(cls, d: dict) -> dict:
+    if cls.TYPE == "DepthImage":  # data length must match the image size
+        d["width"], d["height"] = 4, 2
+        d["data"] = bytes(16)
+    if cls.TYPE == "Superpixels":  # one size and label per centroid
+        n = len(d["centroids"])
+        d["sizes"] = (d["sizes"] + [1] * n)[:n]
+        d["labels"] = (d["labels"] + [0] * n)[:n]
+    return d
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+def test_round_trip_property(cls):
+    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(_valid_dicts(cls))
+    def check(d):
+        d = _fixup(cls, d)
+        msg = cls.from_dict(d)
+        back = cls.from_bytes(msg.to_bytes())
+        assert back.to_dict() == msg.to_dict()
+        # the JSON form validates against the type's own schema
+        jsonschema.validate(back.to_json_value(), cls.json_schema())
+
+    check()
+
+
+def _valid_example(cls):
+    d = _fixup(cls, cls().to_dict())
+    return d
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+def test_malformed_inputs_raise_typed_error(cls):
+    good = _valid_example(cls)
+    cls.from_dict(good)  # the baseline is valid
+    blob = msgpack.packb(good, use_bin_type=True)
+    bad_bytes = [b"", blob[: len(blob) // 2], b"\xc1garbage", b"\xff" * 7, msgpack.packb([1, 2, 3]),
+                 msgpack.packb("hello"), msgpack.packb({1: 2}), blob + b"\x00"]
+    for data in bad_bytes:
+        with pytest.raises(MessageError):
+            cls.from_bytes(data)
+    with pytest.raises(MessageError) as ei:
+        cls.from_dict({**good, "v": cls.VERSION + 1})
+    assert ei.value.reason == "unknown version" and ei.value.field == "v"
+    with pytest.raises(MessageError) as ei:
+        cls.from_dict({**good, "surprise": 1})
+    assert ei.value.reason == "unknown field"
+    for name, value in good.items():
+        if name == "v":
+            continue
+        missing = {k: v for k, v in good.items() if k != name}
+        with pytest.raises(MessageError) as ei:
+            cls.from_dict(missing)
+        assert ei.value.field == name and ei.value.reason == "missing field"
+        for wrong in _wrong_values(value):
+            with pytest.raises(MessageError) as ei:
+                cls.from_dict({**good, name: wrong})
+            assert ei.value.field.split(".")[0] == name, (name, wrong, ei.value)
+
+
+def _wrong_values(value):
+    if isinstance(value, bool):
+        return ["true", 1, None]
+    if isinstance(value, int):
+        return [1.5, "3", None, True, -1 if value >= 0 else None]
+    if isinstance(value, float):
+        return [float("nan"), float("inf"), "1.0", None, [1.0], True]
+    if isinstance(value, str):
+        return [3, None, b"x", "x" * 5000]
+    if isinstance(value, bytes):
+        return ["abc", 3, None]
+    if isinstance(value, list) and value and isinstance(value[0], float):
+        return [value[:-1], [*value, 0.0], [float("nan"), *value[1:]], [float("inf"), *value[1:]],
+                ["a", *value[1:]], [True, *value[1:]], 3.0, None]
+    if isinstance(value, list):
+        return [3, "x", None, [None]]
+    if isinstance(value, dict):
+        return [3, [], {"nope": {}}]
+    return [None]
+
+
+def test_out_of_range_values():
+    from common.messages import ArmCollision, CollisionInfo, SlaveState, Superpixels
+    good = SlaveState().to_dict()
+    with pytest.raises(MessageError) as ei:
+        SlaveState.from_dict({**good, "alpha": 1.5})
+    assert ei.value.reason == "out of range"
+    with pytest.raises(MessageError):
+        SlaveState.from_dict({**good, "q": [1e6] * 7})
+    c = CollisionInfo(arms={"right": ArmCollision()}).to_dict()
+    c["arms"]["right"]["links_above"] = 9
+    with pytest.raises(MessageError) as ei:
+        CollisionInfo.from_dict(c)
+    assert ei.value.field == "arms.right.links_above"
+    s = Superpixels(centroids=np.zeros((2, 3)), sizes=np.array([1, 2]), labels=np.array([0, 3])).to_dict()
+    with pytest.raises(MessageError):
+        Superpixels.from_dict(s)
+
+
+def test_decoded_arrays_are_read_only_and_typed():
+    from common.messages import SlaveState
+    msg = SlaveState.from_bytes(SlaveState(q=np.arange(7.0)).to_bytes())
+    assert msg.q.dtype == np.float64 and msg.q.shape == (7,)
+    with pytest.raises(ValueError):
+        msg.q[0] = 1.0
+
+
+def test_topic_registry():
+    for topic, cls in TOPIC_TYPES.items():
+        assert type_for_topic(topic) is cls
+    assert type_for_topic("slave/heartbeat").TYPE == "Heartbeat"
+    assert type_for_topic("master/event").TYPE == "Event"
+    with pytest.raises(MessageError):
+        type_for_topic("no/such/topic")

@@ -171,9 +171,9 @@ class BaxterSim:
         cmd = np.asarray(tau, dtype=float)
         if cmd.shape != (7,):
             raise ValueError(f"tau must have shape (7,), got {cmd.shape}")
-        applied = np.clip(cmd, -EFFORT_LIMITS, EFFORT_LIMITS)
-        if not np.isfinite(applied).all():  # NaN survives clip; inf does not
+        if not np.isfinite(cmd).all():  # never integrate NaN, and never clip inf to a limit
             raise ValueError(f"tau must be finite, got {cmd.tolist()}")
+        applied = np.clip(cmd, -EFFORT_LIMITS, EFFORT_LIMITS)
         self._saturated = bool((applied != cmd).any())
         d = self._data
         d.ctrl[:] = applied

@@ -1,0 +1,252 @@
+"""ZenohBus and NetConfig over real Zenoh sessions on loopback.
+
+Every session here has multicast scouting off and explicit endpoints on a free loopback
+port, so tests neither see nor disturb anything else on the machine or the LAN. Waits are
+on conditions with timeouts; nothing asserts timing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from common.errors import BusError, ConfigError
+from common.messages import Event, MasterCommand, SlaveState
+from common.netconfig import NetConfig, add_connection_args, validate_endpoint
+from common.zenoh_bus import ZenohBus, open_bus
+
+log = logging.getLogger(__name__)
+PY = sys.executable
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(pred, timeout_s: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.005)
+
+
+def server_conf(port: int, robot: str = "baxter") -> NetConfig:
+    return NetConfig(mode="peer", listen=(f"tcp/127.0.0.1:{port}",), connect=(), robot=robot)
+
+
+def client_conf(port: int, robot: str = "baxter") -> NetConfig:
+    return NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{port}",), robot=robot)
+
+
+@pytest.fixture
+def pair():
+    port = free_port()
+    a = open_bus(server_conf(port))
+    b = open_bus(client_conf(port))
+    yield a, b
+    b.close()
+    a.close()
+
+
+# -- netconfig -----------------------------------------------------------------------
+def parse(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_connection_args(p)
+    return p.parse_args(argv)
+
+
+@pytest.mark.parametrize("ep", ["foo", "tcp//1.2.3.4:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:99999",
+                                "tcpx/1.2.3.4:5", "tcp/::1:7447", "tcp/300.1.1.1:7447", "tcp/host name:1", ""])
+def test_bad_connect_endpoint_is_a_config_error(ep):
+    with pytest.raises(ConfigError, match="--connect .*expected <protocol>/<host>:<port>"):
+        NetConfig.from_args(parse(["--connect", ep]))
+
+
+@pytest.mark.parametrize("ep", ["tcp/127.0.0.1:7447", "tcp/[::1]:7447", "udp/192.168.1.2:7448",
+                                "tcp/robot.local:7447", "tcp/0.0.0.0:0", "tcp/10.0.0.1:7447#iface=eth0",
+                                "unixsock-stream//tmp/zenoh.sock"])
+def test_good_endpoints(ep):
+    assert validate_endpoint(ep) == ep
+
+
+def test_bad_listen_mode_robot():
+    with pytest.raises(ConfigError, match="--listen"):
+        NetConfig(listen=("nope",))
+    with pytest.raises(ConfigError, match="choose one of peer, client, router"):
+        NetConfig(mode="broker")
+    with pytest.raises(ConfigError, match="robot name"):
+        NetConfig(robot="a/b")
+    with pytest.raises(ConfigError, match="no such file"):
+        NetConfig(config_file="/nonexistent/zenoh.json5")
+    with pytest.raises(SystemExit):
+        parse(["--mode", "broker"])
+
+
+def test_defaults_are_loopback_only_with_multicast_off():
+    nc = NetConfig.from_args(parse([]))
+    conf = nc.to_zenoh_config()
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    listen = json.loads(conf.get_json("listen/endpoints"))
+    assert listen and all(ep.startswith("tcp/127.0.0.1:") for ep in listen)
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(conf.get_json("mode")) == "peer"
+    router = NetConfig(mode="router").to_zenoh_config()
+    assert json.loads(router.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+    client = NetConfig(mode="client").to_zenoh_config()
+    assert json.loads(client.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+
+
+def test_config_file_then_flags(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "client", connect: { endpoints: ["tcp/10.1.2.3:7447"] }, // a comment\n }')
+    conf = NetConfig.from_args(parse(["--config", str(f)])).to_zenoh_config()
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/10.1.2.3:7447"]
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    conf = NetConfig.from_args(parse(["--config", str(f), "--mode", "peer", "--connect", "tcp/10.9.9.9:1"]))\
+        .to_zenoh_config()
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/10.9.9.9:1"]
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ConfigError, match="not a valid Zenoh config"):
+        NetConfig(config_file=str(bad)).to_zenoh_config()
+
+
+# -- bus ------------------------------------------------------------------------------
+def test_latest_vs_fifo(pair):
+    a, b = pair
+    latest = b.subscribe("master/command", mode="latest")
+    fifo = b.subscribe("master/command", mode="fifo")
+    pub = a.publisher("master/command")
+    assert a.wait_for_subscribers("master/command")
+    for i in range(50):
+        pub.publish(MasterCommand(x_m=np.array([float(i), 0.0, 0.0])))
+    wait_until(lambda: fifo.received == 50 and latest.received == 50, what="50 commands")
+    got = fifo.take()
+    assert [m.seq for m in got] == list(range(1, 51))
+    assert [m.x_m[0] for m in got] == [float(i) for i in range(50)]
+    newest = latest.take()
+    assert len(newest) == 1 and newest[0].seq == 50
+    assert latest.take() == [] and fifo.take() == []
+    # an older seq (a reordered or replayed message) is stale for latest, kept by fifo
+    a.send_raw("master/command", MasterCommand().stamped(40, a.now_ns()).to_bytes())
+    wait_until(lambda: latest.received == 51 and fifo.received == 51, what="the stale command")
+    assert latest.take() == [] and latest.stale == 1
+    assert [m.seq for m in fifo.take()] == [40]
+
+
+def test_garbage_is_rejected_and_the_subscription_keeps_working(pair):
+    a, b = pair
+    seen = []
+    sub = b.subscribe("master/command", mode="fifo", on_reject=lambda t, e: seen.append((t, e.reason)))
+    assert a.wait_for_subscribers("master/command")
+    a.send_raw("master/command", b"\xc1 definitely not msgpack")
+    a.send_raw("master/command", MasterCommand(x_d=np.array([np.nan, 0, 0])).stamped(1, 1).to_bytes())
+    pub = a.publisher("master/command")
+    pub.publish(MasterCommand())
+    wait_until(lambda: sub.received == 3, what="three payloads")
+    msgs = sub.take()
+    assert [m.seq for m in msgs] == [1]
+    assert sub.stats()["rejected"] == {"not msgpack": 1, "not finite": 1}
+    assert seen == [("master/command", "not msgpack"), ("master/command", "not finite")]
+    pub.publish(MasterCommand())
+    wait_until(lambda: sub.received == 4, what="the next good command")
+    assert [m.seq for m in sub.take()] == [2]
+
+
+def test_tap_sees_relative_topics_of_its_robot_only():
+    port = free_port()
+    with open_bus(server_conf(port)) as a, open_bus(client_conf(port)) as b, \
+            open_bus(client_conf(port, robot="other")) as c:
+        taps = []
+        b.tap(lambda topic, data, recv_ns: taps.append((topic, data, recv_ns)))
+        only_slave = []
+        b.tap(lambda topic, data, recv_ns: only_slave.append(topic), "slave/*")
+        assert a.wait_for_subscribers("slave/state") and not c.has_subscribers("slave/state")
+        a.publisher("slave/state").publish(SlaveState())
+        a.publisher("master/event").publish(Event(node="master"))
+        c.publisher("slave/state").publish(SlaveState())
+        wait_until(lambda: len(taps) == 2, what="two tapped payloads")
+        time.sleep(0.1)  # the other robot's message would have arrived by now: check it didn't
+        assert sorted(t for t, _, _ in taps) == ["master/event", "slave/state"]
+        assert only_slave == ["slave/state"]
+        assert all(isinstance(d, bytes) and r > 0 for _, d, r in taps)
+
+
+def test_closed_bus_refuses_and_close_is_idempotent():
+    port = free_port()
+    bus = open_bus(server_conf(port))
+    assert isinstance(bus, ZenohBus) and bus.key("slave/state") == "telerobot/baxter/slave/state"
+    bus.close()
+    bus.close()
+    with pytest.raises(BusError):
+        bus.publisher("slave/state").publish(SlaveState())
+
+
+CHILD_PUBLISHER = r"""
+import sys, time
+import numpy as np
+from common.messages import MasterCommand
+from common.netconfig import NetConfig
+from common.zenoh_bus import open_bus
+
+port, n, hz = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+nc = NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{port}",))
+with open_bus(nc) as bus:
+    pub = bus.publisher("master/command")
+    if not bus.wait_for_subscribers("master/command", 15):
+        sys.exit(3)
+    t0 = time.monotonic()
+    for i in range(n):
+        pub.publish(MasterCommand(x_m=np.array([float(i), 0.0, 0.0])))
+        if hz > 0:
+            wait = t0 + (i + 1) / hz - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+    print(f"sent {n} in {time.monotonic() - t0:.3f} s", flush=True)
+    sys.stdin.readline()  # keep the session until the parent has everything
+"""
+
+
+def test_two_processes_1000_commands_none_lost_in_order():
+    n = 1000
+    port = free_port()
+    with open_bus(server_conf(port)) as bus:
+        sub = bus.subscribe("master/command", mode="fifo")
+        lat_us = []
+        bus.tap(lambda t, data, recv_ns: lat_us.append(
+            (recv_ns - MasterCommand.from_bytes(data).stamp_ns) / 1e3), "master/command")
+        child = subprocess.Popen([PY, "-c", CHILD_PUBLISHER, str(port), str(n), "1000"],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_until(lambda: sub.received >= n or child.poll() is not None, timeout_s=30, what=f"{n} commands")
+            msgs = sub.take()
+            assert child.poll() is None, child.stderr.read()
+            child.stdin.close()
+            assert child.wait(timeout=10) == 0
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+    assert [m.seq for m in msgs] == list(range(1, n + 1))
+    assert [int(m.x_m[0]) for m in msgs] == list(range(n))
+    assert sub.stats() == {"received": n, "accepted": n, "stale": 0, "overflow": 0, "rejected": {}}
+    log.info("one-way latency over %d msgs at 1 kHz: p50 %.0f us, p99 %.0f us",
+             len(lat_us), np.percentile(lat_us, 50), np.percentile(lat_us, 99))
+
+
+def test_explicit_empty_connect_means_none():
+    conf = NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=()).to_zenoh_config()
+    assert json.loads(conf.get_json("connect/endpoints")) == []
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]

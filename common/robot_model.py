@@ -165,3 +165,15 @@ for _a in (EFFORT_LIMITS, VELOCITY_LIMITS, JOINT_LOWER, JOINT_UPPER, JOINT_DAMPI
     _a.setflags(write=False)
 NATURAL_POSTURE.setflags(write=False)
 LEFT_NATURAL_POSTURE.setflags(write=False)
+
+
+_KINEMATICS_NAMES = ("ArmKinematics", "Capsule", "RobotSkeleton", "skeleton")
+
+
+def __getattr__(name: str):
+    # the Pinocchio classes live in common.kinematics (which imports this module); they
+    # are also reachable from here, loaded on first use to avoid the import cycle
+    if name in _KINEMATICS_NAMES:
+        from common import kinematics
+        return getattr(kinematics, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -110,6 +110,12 @@ class BaxterSim:
         self._obs_geoms = np.array([m.geom(o.name).id for o in self.config.obstacles], dtype=int)
         arm_bodies = {m.body(n).id for n in arm_body_names("right")}
         self._arm_geoms_base = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in arm_bodies], dtype=int)
+        self._links_above = np.zeros(m.ngeom, dtype=int)  # l of the paper per arm geom
+        for g in self._arm_geoms_base:
+            b = int(m.geom_bodyid[g])
+            while m.body_jntnum[b] == 0:  # the welded hand/gripper bodies ride on W2's link
+                b = int(m.body_parentid[b])
+            self._links_above[g] = RIGHT_ARM_JOINTS.index(m.joint(int(m.body_jntadr[b])).name) + 1
         self._is_obs = np.zeros(m.ngeom, dtype=bool)
         self._is_obs[self._obs_geoms] = True
         self._point_bodies = {a: np.array([m.body(n).id for n in b]) for a, b in _POINT_BODIES.items()}
@@ -125,10 +131,9 @@ class BaxterSim:
         q0 = _posture(self.config.initial_q if q is None else q, "q")
         mujoco.mj_resetData(self._model, self._data)
         self._data.qpos[:] = q0
-        self._paths = {name: o.path for name, o in self._obstacles.items()}
-        self._moving = [(self._mocap[n], p) for n, p in self._paths.items() if len(p.waypoints) > 1]
-        for name, path in self._paths.items():
-            self._data.mocap_pos[self._mocap[name]] = path(0.0)
+        self._moving = [(self._mocap[n], o.path) for n, o in self._obstacles.items() if len(o.path.waypoints) > 1]
+        for name, o in self._obstacles.items():
+            self._data.mocap_pos[self._mocap[name]] = o.path(0.0)
         self.set_payload_mass(self.config.payload_mass_kg)
         self._tau = np.zeros(7)
         self._saturated = False
@@ -212,9 +217,10 @@ class BaxterSim:
         p = np.asarray(pos, dtype=float)
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ConfigError(f"obstacle position must be 3 finite numbers [m], got {pos!r}")
-        self._paths[name] = ObstaclePath.fixed(p)
-        self._moving = [(mc, pa) for mc, pa in self._moving if mc != self._mocap[name]]
-        self._data.mocap_pos[self._mocap[name]] = p
+        mocap = self._mocap[name]
+        if self._moving and any(mc == mocap for mc, _ in self._moving):
+            self._moving = [(mc, pa) for mc, pa in self._moving if mc != mocap]
+        self._data.mocap_pos[mocap] = p
         self._kin_fresh = False
 
     # -- ground truth -----------------------------------------------------------------
@@ -234,22 +240,25 @@ class BaxterSim:
         a, o = self._is_arm[g], self._is_obs[g]
         return int(((a[:, 0] & o[:, 1]) | (a[:, 1] & o[:, 0])).sum())
 
-    def closest_points(self) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """(p on arm, p on obstacle, signed distance) [m] of the closest arm–obstacle
-        pair at the current state (negative = penetration), None without obstacles.
-        Beyond DISTANCE_CUTOFF the distance is the cutoff and the points are unset."""
+    def closest_points(self) -> tuple[np.ndarray, np.ndarray, float, int] | None:
+        """(p on arm, p on obstacle [m], signed distance [m], links_above) of the closest
+        arm–obstacle pair at the current state, None without obstacles. Negative distance
+        = penetration; links_above = the paper's l, joints between the base and the arm
+        point (1 = on S0's link … 7 = on the wrist/gripper/payload). Beyond
+        DISTANCE_CUTOFF the distance is the cutoff, the points NaN and links_above 0."""
         if self._obs_geoms.size == 0:
             return None
         self._sync()
         m, d, ft = self._model, self._data, self._fromto
-        best, best_ft = DISTANCE_CUTOFF, np.full(6, np.nan)
+        best, best_ft, best_g = DISTANCE_CUTOFF, np.full(6, np.nan), -1
         for ga in self._arm_geoms:
             for go in self._obs_geoms:
                 ft[:] = 0.0
                 dist = mujoco.mj_geomDistance(m, d, int(ga), int(go), DISTANCE_CUTOFF, ft)
                 if dist < best:
-                    best, best_ft = dist, ft.copy()
-        return best_ft[:3], best_ft[3:], float(best)
+                    best, best_ft, best_g = dist, ft.copy(), int(ga)
+        links = int(self._links_above[best_g]) if best_g >= 0 else 0
+        return best_ft[:3], best_ft[3:], float(best), links
 
     def min_distance(self) -> float:
         """True arm–obstacle distance [m] (signed), math.inf without obstacles."""
@@ -265,8 +274,8 @@ class BaxterSim:
 
     def world_state(self) -> dict[str, Any]:
         """Ground truth for the synthetic sensor, plain Python types (lists, floats):
-        ``t`` [s]; ``arms``: {"right"|"left": {"joints", "q" [rad], "points" 8x3 [m]}};
-        ``head_pan`` [rad]; ``obstacles``: [{"name", "shape", "size" [m], "pos" [m],
+        ``t`` [s]; ``q_right``, ``q_left`` [rad] (7 each); ``arms``: {"right"|"left":
+        {"joints", "q" [rad], "points" 8x3 [m]: S0..W2 origins and EE}}; ``head_pan`` [rad]; ``obstacles``: [{"name", "shape", "size" [m], "pos" [m],
         "quat" (w,x,y,z)}]; ``payload_mass_kg``; ``payload_radius_m``."""
         self._sync()
         d = self._data
@@ -277,6 +286,8 @@ class BaxterSim:
                               "pos": d.mocap_pos[mc].tolist(), "quat": d.mocap_quat[mc].tolist()})
         return {
             "t": self.t,
+            "q_right": d.qpos.tolist(),
+            "q_left": list(self.config.left_arm_posture),
             "arms": {
                 "right": {"joints": list(RIGHT_ARM_JOINTS), "q": d.qpos.tolist(),
                           "points": self.joint_points("right").tolist()},

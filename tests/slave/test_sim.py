@@ -129,6 +129,7 @@ def test_contacts_when_obstacle_pushed_into_forearm(sim):
     sim.step(np.zeros(7))
     assert sim.contacts() >= 1
     assert sim.min_distance() < 0
+    assert sim.closest_points()[3] == 5  # on the W0 link: S0, S1, E0, E1, W0 above it
     sim.reset()  # the path is re-attached: the ball is back at its fixed position
     assert sim.world_state()["obstacles"][0]["pos"] == [1.5, 0.0, 0.0]
     sim.step(np.zeros(7))
@@ -143,7 +144,8 @@ def test_min_distance_matches_analytic_sphere_capsule(sim):
         c = rng.uniform([0.3, -0.8, -0.3], [1.0, 0.2, 0.8])
         sim.set_obstacle_position("ball", c)
         analytic = min(_seg_point_dist(c, k.p0, k.p1) - k.radius for k in caps) - 0.05
-        p_arm, p_obs, d = sim.closest_points()
+        p_arm, p_obs, d, links_above = sim.closest_points()
+        assert 1 <= links_above <= 7
         assert abs(sim.min_distance() - min(analytic, DISTANCE_CUTOFF)) < DIST_TOL
         if d > 0:
             assert abs(np.linalg.norm(p_obs - p_arm) - d) < DIST_TOL

@@ -69,7 +69,7 @@ class NodeHost:
     def start(self, now_ns: int) -> None:
         self.next_tick_ns = now_ns
         self.next_heartbeat_ns = now_ns
-        self.publish([self.node.event("start", "", f"pid {os.getpid()}, version {self._version}")])
+        self.publish([self.node.event("start", "", f"version {self._version}")])
         self.publish(self.node.start(now_ns))
 
     def tick(self, now_ns: int) -> None:

@@ -111,7 +111,7 @@ class SlaveNode(Node):
         if saturated:
             self.saturated_steps += 1
         if self.obstacles:
-            d = self.sim.min_distance()
+            d = self._true_distance()
             self._world_min = min(self._world_min, d)
             self.min_distance = min(self.min_distance, d)
 
@@ -166,24 +166,47 @@ class SlaveNode(Node):
             holding=self._holding, stale_command=self._stale_cmd, stale_perception=self._stale_per,
             saturated=bool(saturated))
 
+    def _true_distance(self) -> float:
+        """True arm-obstacle distance [m], clamped to [0, NO_OBSTACLE_DISTANCE_M] for messages."""
+        if not self.obstacles:
+            return NO_OBSTACLE_DISTANCE_M
+        return float(min(max(self.sim.min_distance(), 0.0), NO_OBSTACLE_DISTANCE_M))
+
     def _world_state(self) -> WorldState:
         ws = self.sim.world_state()
         obstacles = tuple(
-            Obstacle(name=o["name"], shape=o["shape"], size=np.resize(np.asarray(o["size"], float), 3)
-                     if len(o["size"]) < 3 else np.asarray(o["size"], float),
+            Obstacle(name=o["name"], shape=o["shape"], size=np.array((list(o["size"]) + [0.0, 0.0])[:3]),
                      pos=np.asarray(o["pos"], float), quat=np.asarray(o["quat"], float))
             for o in ws["obstacles"])
-        window, self._world_min = self._world_min, NO_OBSTACLE_DISTANCE_M
-        now_d = self.sim.min_distance() if self.obstacles else NO_OBSTACLE_DISTANCE_M
-        return WorldState(t=self.sim.t, q_right=ws["q_right"], q_left=ws["q_left"], obstacles=obstacles,
-                          payload_kg=self._payload, min_distance=min(now_d, NO_OBSTACLE_DISTANCE_M),
-                          min_distance_window=min(window, now_d, NO_OBSTACLE_DISTANCE_M),
+        now_d = self._true_distance()
+        window, self._world_min = min(self._world_min, now_d), NO_OBSTACLE_DISTANCE_M
+        return WorldState(t=self.sim.t, q_right=np.asarray(ws["arms"]["right"]["q"], float),
+                          q_left=np.asarray(ws["arms"]["left"]["q"], float), obstacles=obstacles,
+                          payload_kg=self._payload, min_distance=now_d, min_distance_window=window,
                           contacts_total=self.contact_steps)
 
     def _truth_collision(self, now_ns: int) -> CollisionInfo:
-        if not self.obstacles:
+        cp = self.sim.closest_points() if self.obstacles else None
+        if cp is None or not np.isfinite(cp[0]).all():
             return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": ArmCollision()})
-        p_cr, p_co, d, links_above = self.sim.closest_points()
+        p_cr, p_co, d = cp
         arm = ArmCollision(p_cr=p_cr, p_co=p_co, d=float(min(max(d, 0.0), NO_OBSTACLE_DISTANCE_M)),
-                           links_above=int(links_above), obstacle=bool(d < NO_OBSTACLE_DISTANCE_M))
+                           links_above=links_above(self.sim.joint_points("right"), p_cr), obstacle=True)
         return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": arm})
+
+
+def links_above(points: np.ndarray, p: np.ndarray) -> int:
+    """l of the paper for a point on the arm: the number of joints that move it.
+
+    ``points`` are the (8, 3) joint origins S0..W2 and the end effector. A point nearest
+    the segment from joint k to joint k+1 (k = 0 for S0) is moved by joints 0..k: l = k + 1.
+    """
+    best_k, best_d = 0, np.inf
+    for k in range(len(points) - 1):
+        a, b = points[k], points[k + 1]
+        ab = b - a
+        s = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+        dist = float(np.linalg.norm(a + s * ab - p))
+        if dist < best_d:
+            best_k, best_d = k, dist
+    return min(best_k + 1, 7)

@@ -43,11 +43,12 @@ def main(args: argparse.Namespace) -> int:
 
     sc = scenarios.load(args.scenario, args.overrides)
     out = Path(args.out) if args.out else Path("recordings") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    show = not args.quiet and sys.stderr.isatty()
     rt = InProcessRuntime(sc)
     try:
-        result = rt.run(out, progress=None if args.quiet else _progress)
+        result = rt.run(out, progress=_progress if show else None)
     finally:
-        if not args.quiet:
+        if show:
             sys.stderr.write("\n")
     metrics = finish_run(result, figures=not args.no_figures)
     print(json.dumps({k: metrics[k] for k in metrics if k not in ("messages", "seq_gaps")}, indent=None)[:2000])

@@ -135,7 +135,8 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
 
     counts = rec.metadata.get("counts", {})
     m["messages"] = dict(counts.get("messages", rec.counts))
-    m["seq_gaps"] = dict(counts.get("seq_gaps", {}))
+    gaps = dict(counts.get("seq_gaps", {}))
+    m["seq_gaps"] = {t: int(gaps.get(t, 0)) for t in m["messages"]}
     rejected: dict[str, int] = {}
     holds = 0
     events = [t for t in rec.topics() if t.endswith("/event")]

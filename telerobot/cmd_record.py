@@ -1,0 +1,110 @@
+"""`telerobot record`: record every message of a distributed session to MCAP, over Zenoh.
+
+SIGINT/SIGTERM (and --duration) finish the file and print the per-topic counts and seq
+gaps; a SIGKILL leaves a file readable up to its last chunk (at most ~1 s lost).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+
+from common.errors import ConfigError, TelerobotError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_OUT_DIR = "recordings"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "record", help="record every message over Zenoh to an MCAP file",
+        description="Record telerobot/<robot>/<PATTERN> to MCAP (msgpack channels with JSON schemas). "
+                    "Stop with Ctrl-C/SIGTERM or --duration; counts and seq gaps are printed at exit.")
+    p.add_argument("--out", metavar="FILE.mcap", default=None,
+                   help=f"output file (default: {DEFAULT_OUT_DIR}/record-<date>-<time>.mcap)")
+    p.add_argument("--topics", metavar="PATTERN", default="**",
+                   help="Zenoh key expression relative to telerobot/<robot>/, e.g. 'slave/*' (default: **)")
+    p.add_argument("--duration", metavar="S", type=float, default=None, help="stop after S seconds")
+    p.add_argument("--scenario", metavar="NAME", default="", help="scenario name stored in the metadata")
+    from common.netconfig import add_connection_args
+    add_connection_args(p)
+    p.set_defaults(func=run)
+
+
+def _check(args) -> None:
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
+    if not args.topics or args.topics.startswith("/") or args.topics.startswith("telerobot/"):
+        raise ConfigError(f"--topics {args.topics!r}: give a pattern relative to telerobot/<robot>/, "
+                         "e.g. '**', 'slave/*', 'master/command'")
+
+
+def run(args) -> int:
+    from common.netconfig import NetConfig
+    from common.recorder import Recorder, format_counts
+    from common.zenoh_bus import open_bus
+
+    _check(args)
+    out = args.out or os.path.join(DEFAULT_OUT_DIR, time.strftime("record-%Y%m%d-%H%M%S.mcap"))
+    net = NetConfig.from_args(args)
+    stop = threading.Event()
+
+    def on_signal(signum, _frame) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with open_bus(net) as bus:
+            meta = {"scenario": args.scenario, "robot": net.robot, "network": net.describe(),
+                    "config": {"topics": args.topics, "duration_s": args.duration, "pid": os.getpid()}}
+            rec = Recorder(bus, out, meta, pattern=args.topics)
+            try:
+                print(f"recording telerobot/{net.robot}/{args.topics} -> {out} "
+                      f"({'for %.3g s' % args.duration if args.duration else 'Ctrl-C to stop'})",
+                      file=sys.stderr, flush=True)
+                deadline = None if args.duration is None else time.monotonic() + args.duration
+                while not stop.is_set():
+                    left = None if deadline is None else deadline - time.monotonic()
+                    if left is not None and left <= 0:
+                        break
+                    stop.wait(0.5 if left is None else min(0.5, left))
+            finally:
+                counts = rec.close()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    print(f"recorded {out}: {format_counts(counts)}", file=sys.stderr, flush=True)
+    return 0
+
+
+def standalone_main(register_fn, name: str, argv: list[str] | None = None) -> int:
+    """Run one command without telerobot.cli (module entry points, tests)."""
+    parser = argparse.ArgumentParser(prog="telerobot")
+    parser.add_argument("-v", "--verbose", action="count", default=0)
+    register_fn(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args([name, *(sys.argv[1:] if argv is None else argv)])
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:  # bad flag values: a usage error, as in telerobot.cli
+        parser.exit(2, f"telerobot {name}: error: {exc}\n")
+    except KeyboardInterrupt:
+        print(f"telerobot {name}: interrupted", file=sys.stderr)
+        return 130
+    except TelerobotError as exc:
+        print(f"telerobot {name}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return standalone_main(register, "record", argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,321 @@
+"""`telerobot record` and `telerobot replay` as real processes over Zenoh loopback.
+
+Every process uses explicit loopback endpoints on a free port and a robot name of its
+own, so nothing here talks to another test's (or a developer's) telerobot. Run as a
+script, this file is the test publisher (``publish``) and listener (``listen``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.errors import RecordingError
+from common.recording import read_recording
+
+PY = sys.executable
+HERE = Path(__file__).resolve()
+NOMINAL_HZ = {"slave/state": 1000.0, "master/command": 100.0, "perception/collision": 30.0}
+
+
+# ============================================================================ helpers (script side)
+def _message_dicts() -> dict[str, dict]:
+    from common.messages import ArmCollision, CollisionInfo, MasterCommand, SlaveState
+    return {
+        "slave/state": SlaveState(q=np.linspace(-1, 1, 7), t=1.0).to_dict(),
+        "master/command": MasterCommand(x_d=np.array([0.6, -0.2, 0.2])).to_dict(),
+        "perception/collision": CollisionInfo(arms={"right": ArmCollision(), "left": ArmCollision()}).to_dict(),
+    }
+
+
+def _net(port: int, robot: str, listen: bool):
+    from common.netconfig import NetConfig
+    ep = f"tcp/127.0.0.1:{port}"
+    return NetConfig(mode="peer", robot=robot, connect=() if listen else (ep,),
+                     listen=(ep,) if listen else ("tcp/127.0.0.1:0",))
+
+
+def publish_main(a) -> int:
+    """Publish the three topics at scale x nominal rate, paced by the wall clock."""
+    import msgpack
+
+    from common.zenoh_bus import ZenohBus
+    dicts = _message_dicts()
+    rates = {t: r * a.scale for t, r in NOMINAL_HZ.items()}
+    with ZenohBus.open(_net(a.port, a.robot, listen=False)) as bus:
+        pubs = {t: bus._publisher_for(t) for t in rates}
+        deadline = time.monotonic() + 15
+        while not all(p.matching_status.matching for p in pubs.values()):
+            if time.monotonic() > deadline:
+                print("no subscriber", file=sys.stderr)
+                return 1
+            time.sleep(0.01)
+        time.sleep(0.2)  # matching is declared: let the routes settle
+        sent = {t: 0 for t in rates}
+        print("READY", flush=True)
+        t0 = time.monotonic()
+        end = t0 + a.duration
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                break
+            el = now - t0
+            for t, r in rates.items():
+                due = int(el * r) + 1
+                d = dicts[t]
+                while sent[t] < due:
+                    sent[t] += 1
+                    d["seq"] = sent[t]
+                    d["stamp_ns"] = time.time_ns()
+                    pubs[t].put(msgpack.packb(d, use_bin_type=True))
+            time.sleep(max(0.0, 0.0005 - (time.monotonic() - now)))
+        print(json.dumps({"sent": sent}), flush=True)
+    return 0
+
+
+def listen_main(a) -> int:
+    """Print one JSON line per received payload: topic, seq, receive time [ns]."""
+    from common.messages import peek_seq
+    from common.zenoh_bus import ZenohBus
+    with ZenohBus.open(_net(a.port, a.robot, listen=True)) as bus:
+        lines = []
+
+        def cb(topic, data, recv_ns):
+            p = peek_seq(data)
+            lines.append((topic, p[0] if p else -1, recv_ns))
+        bus.tap(cb, "**")
+        print("READY", flush=True)
+        sys.stdin.readline()  # the test closes stdin when done
+        for t, s, r in list(lines):
+            print(json.dumps([t, s, r]))
+    return 0
+
+
+# ============================================================================ helpers (test side)
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(cond, timeout: float, what: str, poll: float = 0.02):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = cond()
+        if v:
+            return v
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def readline_until(proc: subprocess.Popen, stream, token: str, timeout: float) -> str:
+    """Read lines of a child's pipe until one contains ``token`` (with a deadline)."""
+    import selectors
+    sel = selectors.DefaultSelector()
+    sel.register(stream, selectors.EVENT_READ)
+    deadline = time.monotonic() + timeout
+    buf = ""
+    while time.monotonic() < deadline:
+        if not sel.select(timeout=0.1):
+            if proc.poll() is not None:
+                break
+            continue
+        line = stream.readline()
+        if not line:
+            break
+        buf += line
+        if token in line:
+            return buf
+    raise AssertionError(f"child did not print {token!r} within {timeout} s; got:\n{buf}")
+
+
+def start_recorder(tmp: Path, port: int, robot: str, *extra: str) -> tuple[subprocess.Popen, Path]:
+    out = tmp / "rec.mcap"
+    proc = subprocess.Popen([PY, "-m", "telerobot.cmd_record", "--out", str(out), "--robot", robot,
+                             "--mode", "peer", "--listen", f"tcp/127.0.0.1:{port}", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    readline_until(proc, proc.stderr, "recording telerobot/", 20)
+    return proc, out
+
+
+def start_publisher(port: int, robot: str, scale: float, duration: float) -> subprocess.Popen:
+    proc = subprocess.Popen([PY, str(HERE), "publish", "--port", str(port), "--robot", robot,
+                             "--scale", str(scale), "--duration", str(duration)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    readline_until(proc, proc.stdout, "READY", 20)
+    return proc
+
+
+def publisher_result(proc: subprocess.Popen, timeout: float) -> dict:
+    out, err = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])["sent"]
+
+
+def seqs(rec, topic: str) -> np.ndarray:
+    return np.array([int(m.seq) for _, _, m in rec.messages(topic)], dtype=np.int64)
+
+
+@pytest.fixture
+def net():
+    return free_port(), f"rt{os.getpid()}x{free_port()}"
+
+
+# ============================================================================ tests
+def test_sigint_loses_nothing(tmp_path, net):
+    port, robot = net
+    rec_proc, out = start_recorder(tmp_path, port, robot)
+    pub = start_publisher(port, robot, scale=1.0, duration=2.0)
+    sent = publisher_result(pub, 30)
+    time.sleep(0.3)  # in-flight messages on loopback: well under this
+    rec_proc.send_signal(signal.SIGINT)
+    _, err = rec_proc.communicate(timeout=30)
+    assert rec_proc.returncode == 0, err
+    assert "seq gaps" in err
+    rec = read_recording(out)
+    assert rec.complete
+    for topic, n in sent.items():
+        s = seqs(rec, topic)
+        assert list(s) == list(range(1, n + 1)), f"{topic}: recorded {len(s)} of {n}"
+    c = rec.metadata["counts"]
+    assert c["messages"]["slave/state"] == sent["slave/state"]
+    assert c["seq_gaps"] == {}
+    assert rec.metadata["telerobot"]["robot"] == robot
+    assert rec.series("slave/state")["q"].shape == (sent["slave/state"], 7)
+
+
+def test_sigkill_loses_at_most_1_5_s(tmp_path, net):
+    port, robot = net
+    rec_proc, out = start_recorder(tmp_path, port, robot)
+    pub = start_publisher(port, robot, scale=1.0, duration=30.0)
+    time.sleep(3.2)  # let several chunks reach the disk before the kill
+    kill_ns = time.time_ns()
+    rec_proc.kill()
+    rec_proc.wait(10)
+    pub.kill()
+    pub.wait(10)
+    rec = read_recording(out)
+    assert not rec.complete and rec.recovered > 0
+    s = seqs(rec, "slave/state")
+    assert list(s) == list(range(1, len(s) + 1)), "the recovered part must be a gap-free prefix"
+    last_stamp = max(int(m.stamp_ns) for _, _, m in rec.messages("slave/state"))
+    lost_s = (kill_ns - last_stamp) / 1e9
+    print(f"SIGKILL: recovered {rec.recovered} messages, lost the last {lost_s:.3f} s")
+    assert 0 <= lost_s <= 1.5
+
+
+def test_10x_load_zero_gaps(tmp_path, net):
+    port, robot = net
+    duration = float(os.environ.get("TELEROBOT_SOAK_S", "10"))
+    rec_proc, out = start_recorder(tmp_path, port, robot)
+    pub = start_publisher(port, robot, scale=10.0, duration=duration)
+    sent = publisher_result(pub, duration + 60)
+    counts = {}
+
+    def drained():
+        # the recorder writes a chunk at least every 0.5 s: watch the file stop growing
+        size = out.stat().st_size
+        time.sleep(1.2)
+        return out.stat().st_size == size
+    wait_for(drained, 60, "the recorder to drain its queue", poll=0)
+    rec_proc.send_signal(signal.SIGTERM)
+    _, err = rec_proc.communicate(timeout=60)
+    assert rec_proc.returncode == 0, err
+    rec = read_recording(out)
+    counts = rec.metadata["counts"]
+    print(f"10x load for {duration} s: sent {sent}, recorded {counts['messages']}")
+    assert counts["seq_gaps"] == {}
+    for topic, n in sent.items():
+        assert counts["messages"][topic] == n
+    assert counts.get("rejected") == {}
+
+
+def test_replay_republishes_in_order_with_timing(tmp_path, net):
+    from common.messages import SlaveState, MasterCommand
+    from common.recording import RecordingWriter
+    port, robot = net
+    path = tmp_path / "src.mcap"
+    t0 = 1_700_000_000_000_000_000
+    expect = []  # (topic, seq, offset from the first message [ns])
+    with RecordingWriter(path, metadata={"robot": robot}) as w:
+        rng = np.random.default_rng(0)
+        t = t0
+        for i in range(1, 601):  # ~1.5 s, irregular spacing 0.5..4.5 ms
+            t += int(rng.uniform(0.5e6, 4.5e6))
+            topic = "master/command" if i % 5 == 0 else "slave/state"
+            msg = (MasterCommand() if topic == "master/command" else SlaveState()).stamped(i, t)
+            w.write(topic, msg.to_bytes(), t)
+            expect.append((topic, i, t - t0))
+    lst = subprocess.Popen([PY, str(HERE), "listen", "--port", str(port), "--robot", robot],
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    readline_until(lst, lst.stdout, "READY", 20)
+    rp = subprocess.run([PY, "-m", "telerobot.cmd_replay", str(path), "--robot", robot, "--mode", "peer",
+                         "--connect", f"tcp/127.0.0.1:{port}", "--listen", "tcp/127.0.0.1:0",
+                         "--wait-subscribers", "10"],
+                        capture_output=True, text=True, timeout=60)
+    assert rp.returncode == 0, rp.stderr
+    assert "600" in rp.stderr  # the progress/summary line
+    time.sleep(0.3)
+    out, _ = lst.communicate("\n", timeout=30)
+    got = [json.loads(line) for line in out.splitlines() if line.startswith("[")]
+    got = [g for g in got if g[0] in ("slave/state", "master/command")]
+    assert [(g[0], g[1]) for g in got] == [(e[0], e[1]) for e in expect]
+    recv = np.array([g[2] for g in got], dtype=np.int64)
+    want = np.array([e[2] for e in expect], dtype=np.int64)
+    err_ms = np.abs((recv - recv[0]) - want) / 1e6
+    print(f"replay timing error: max {err_ms.max():.3f} ms, p99 {np.percentile(err_ms, 99):.3f} ms")
+    assert err_ms.max() < 5.0
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "text", "truncated", "corrupt"])
+def test_bad_files_give_recording_error_and_cli_exit_1(tmp_path, kind):
+    from common.messages import SlaveState
+    from common.recording import RecordingWriter
+    good = tmp_path / "good.mcap"
+    with RecordingWriter(good, metadata={}, chunk_size=4096) as w:
+        for i in range(1, 500):
+            w.write("slave/state", SlaveState().stamped(i, i).to_bytes(), i)
+    data = good.read_bytes()
+    bad = tmp_path / "bad.mcap"
+    if kind == "empty":
+        bad.write_bytes(b"")
+    elif kind == "text":
+        bad.write_text("this is not an mcap file\n")
+    elif kind == "truncated":
+        bad.write_bytes(data[:60])  # inside the first records: nothing complete
+    elif kind == "corrupt":  # garble the compressed data of a chunk in the middle
+        from mcap.reader import make_reader
+        with open(good, "rb") as f:
+            chunks = make_reader(f).get_summary().chunk_indexes
+        off = chunks[len(chunks) // 2].chunk_start_offset + 60
+        b = bytearray(data)
+        b[off:off + 40] = b"\x5a" * 40
+        bad.write_bytes(bytes(b))
+    with pytest.raises(RecordingError) as ei:
+        read_recording(bad)
+    assert str(bad) in str(ei.value)
+    for cmd in (["-m", "telerobot.cmd_replay", str(bad), "--rate", "100"],
+                ["-m", "telerobot.cmd_export", str(bad), "--out", str(tmp_path / "x.mcap")]):
+        r = subprocess.run([PY, *cmd], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 1, r.stderr
+        assert "Traceback" not in r.stderr and "error:" in r.stderr, r.stderr
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("role", choices=["publish", "listen"])
+    ap.add_argument("--port", type=int, required=True)
+    ap.add_argument("--robot", required=True)
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--duration", type=float, default=2.0)
+    a = ap.parse_args()
+    sys.exit(publish_main(a) if a.role == "publish" else listen_main(a))

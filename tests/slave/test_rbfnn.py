@@ -1,0 +1,135 @@
+"""RBF networks: Kronecker features vs (23), fast kernel vs the literal (38)-(46).
+
+Tolerances: features 1e-14 absolute (values <= 1); kernel vs reference 1e-9 absolute on
+torques (|tau| ~ 1-10 N m) and weights after several learning ticks.
+"""
+import numpy as np
+import pytest
+
+from common.errors import ConfigError
+from slave.rbfnn import RBFGrid, RBFNetworks, ReferenceNetworks, bench, default_grids
+
+N = 7
+GAMMA = (0.7, 1.3, 20.0, 5.0)
+SIGMA = (0.02, 0.01, 0.0005, 0.002)
+
+
+def test_kron_features_equal_explicit_gaussians():
+    rng = np.random.default_rng(0)
+    grid = RBFGrid(centres=np.sort(rng.normal(0, 1, (N, 3)), axis=1), widths=rng.uniform(0.5, 2.0, N))
+    assert grid.size == 3**N == 2187
+    for _ in range(5):
+        x = rng.normal(0, 1, N)
+        assert np.allclose(grid.features(x), grid.features_reference(x), atol=1e-14, rtol=0)
+
+
+def test_feature_vector_length_and_weight_count():
+    net = RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N)
+    l = 2187
+    assert net.W.shape == (N, 3 * N * l + 5 * l) == (7, 56862)
+    assert net.W.size == 398034
+    assert net.W.flags["C_CONTIGUOUS"] and net.W.dtype == np.float64
+    assert not net.W.any()  # weights initialised to zero
+
+
+def _inputs(rng):
+    return (rng.normal(0.0, 0.8, N), rng.normal(0.0, 0.5, N), rng.normal(0.0, 0.5, N),
+            rng.normal(0.0, 1.5, N), rng.normal(0.0, 0.3, N))
+
+
+def test_fast_kernel_matches_reference_forward_and_update():
+    rng = np.random.default_rng(42)
+    grids = default_grids(N, theta_mid=0.2, theta_spacing=0.9)
+    fast = RBFNetworks(grids, GAMMA, SIGMA, n=N)
+    ref = ReferenceNetworks(grids, n=N)
+    w0 = rng.normal(0.0, 0.05, fast.W.shape)
+    fast.W[:] = w0
+    ref.load_rows(w0)
+    assert np.array_equal(ref.to_rows(), w0)
+    dt = 1e-3
+    for _ in range(4):
+        th, dth, vd, ad, ev = _inputs(rng)
+        out_ref = ref.forward(th, dth, vd, ad)
+        ref.update(th, dth, vd, ad, ev, dt, GAMMA, SIGMA)
+        tau = fast.tick(th, dth, vd, ad, ev, dt)  # forward with the OLD weights, then (46)
+        assert np.abs(tau - out_ref["tau_nn"]).max() < 1e-9
+        assert np.abs(fast.W - ref.to_rows()).max() < 1e-9
+    # the structural zeros of (39) stay zero in the reference
+    assert not (ref.W_G * (1 - ref.mask_G)).any() and not (ref.W_f * (1 - ref.mask_f)).any()
+    # norms agree with the explicit matrices (Fig. 15: columns of W_G)
+    assert np.allclose(fast.wg_column_norms(), np.linalg.norm(ref.W_G, axis=0), rtol=1e-12)
+    norms = fast.block_norms()
+    for b, W in zip("MCGf", (ref.W_M, ref.W_C, ref.W_G, ref.W_f)):
+        assert norms[b] == pytest.approx(np.linalg.norm(W), rel=1e-12)
+
+
+def test_reference_forward_is_the_sum_of_the_four_estimates():
+    rng = np.random.default_rng(3)
+    grids = default_grids(N)
+    ref = ReferenceNetworks(grids, n=N)
+    ref.load_rows(rng.normal(0.0, 0.1, (N, 56862)))
+    th, dth, vd, ad, _ = _inputs(rng)
+    out = ref.forward(th, dth, vd, ad)
+    assert out["M"].shape == (N, N) and out["C"].shape == (N, N)
+    assert np.allclose(out["tau_nn"], out["M"] @ ad + out["C"] @ vd + out["G"] + out["f"])
+
+
+def test_learn_false_leaves_weights_and_gives_same_forward():
+    rng = np.random.default_rng(5)
+    net = RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N)
+    net.W[:] = rng.normal(0.0, 0.05, net.W.shape)
+    w = net.W.copy()
+    th, dth, vd, ad, ev = _inputs(rng)
+    a = net.tick(th, dth, vd, ad, ev, 1e-3, learn=False)
+    assert np.array_equal(net.W, w)
+    b = net.tick(th, dth, vd, ad, ev, 1e-3, learn=True)
+    assert np.array_equal(a, b) and not np.array_equal(net.W, w)
+
+
+def test_update_direction_reduces_ev():
+    # e_v < 0 on joint 2 (the arm lags): T_NN on joint 2 must grow, the others stay 0
+    net = RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N)
+    x = np.zeros(N)
+    ev = np.zeros(N)
+    ev[2] = -0.1
+    net.tick(x, x, x, x, ev, 1e-3)
+    tau = net.tick(x, x, x, x, np.zeros(N), 1e-3, learn=False)
+    assert tau[2] > 0 and np.count_nonzero(tau) == 1
+
+
+def test_learning_fits_gravity_like_function_on_compact_set():
+    """(46) with e = T_NN - target is LMS; the G block fits a_i sin(theta_i) over theta in
+    mid +- 0.8 rad. Held-out RMS error < 15 % of the function's RMS (zero weights: 100 %);
+    three centres per dimension leave an approximation floor of about 6-10 % here."""
+    rng = np.random.default_rng(7)
+    mid = np.array([0.08, -1.0, 1.19, 1.94, -0.67, 1.03, -0.5])
+    amp = np.array([3.0, 15.0, 6.0, 10.0, 1.0, 1.0, 0.3])
+    grids = default_grids(N, theta_mid=mid, theta_spacing=0.8)
+    net = RBFNetworks(grids, gamma=(0.0, 0.0, 5.0, 0.0), sigma=(0.0, 0.0, 1e-4, 0.0), n=N)
+    zero = np.zeros(N)
+    target = lambda th: amp * np.sin(th)
+    for _ in range(6000):
+        th = mid + rng.uniform(-0.8, 0.8, N)
+        y = net.tick(th, zero, zero, zero, zero, 1e-2, learn=False)
+        net.tick(th, zero, zero, zero, y - target(th), 1e-2)
+    test = mid + rng.uniform(-0.8, 0.8, (200, N))
+    err = np.array([net.tick(th, zero, zero, zero, zero, 1e-2, learn=False) - target(th) for th in test])
+    ref = np.array([target(th) for th in test])
+    rel = np.sqrt((err**2).mean(axis=0)) / np.sqrt((ref**2).mean(axis=0))
+    assert (rel < 0.15).all(), rel
+
+
+def test_bad_grids_and_gains_raise():
+    with pytest.raises(ConfigError):
+        RBFGrid(centres=np.zeros((7, 2)), widths=np.ones(7))
+    with pytest.raises(ConfigError):
+        RBFGrid(centres=np.zeros((7, 3)), widths=np.zeros(7))
+    with pytest.raises(ConfigError):
+        RBFNetworks(default_grids(N), (1.0, -1.0, 1.0, 1.0), SIGMA, n=N)
+    with pytest.raises(ConfigError):
+        RBFNetworks(default_grids(3), GAMMA, SIGMA, n=N)
+
+
+def test_bench_reports_both_numbers():
+    r = bench(repeats=5)
+    assert r["nn_tick_us"] > 0 and r["memory_floor_us"] > 0 and r["weights"] == 398034

@@ -189,24 +189,8 @@ class SlaveNode(Node):
         cp = self.sim.closest_points() if self.obstacles else None
         if cp is None or not np.isfinite(cp[0]).all():
             return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": ArmCollision()})
-        p_cr, p_co, d = cp
+        p_cr, p_co, d, l = cp
         arm = ArmCollision(p_cr=p_cr, p_co=p_co, d=float(min(max(d, 0.0), NO_OBSTACLE_DISTANCE_M)),
-                           links_above=links_above(self.sim.joint_points("right"), p_cr), obstacle=True)
+                           links_above=int(l), obstacle=True)
         return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": arm})
 
-
-def links_above(points: np.ndarray, p: np.ndarray) -> int:
-    """l of the paper for a point on the arm: the number of joints that move it.
-
-    ``points`` are the (8, 3) joint origins S0..W2 and the end effector. A point nearest
-    the segment from joint k to joint k+1 (k = 0 for S0) is moved by joints 0..k: l = k + 1.
-    """
-    best_k, best_d = 0, np.inf
-    for k in range(len(points) - 1):
-        a, b = points[k], points[k + 1]
-        ab = b - a
-        s = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
-        dist = float(np.linalg.norm(a + s * ab - p))
-        if dist < best_d:
-            best_k, best_d = k, dist
-    return min(best_k + 1, 7)

@@ -1,0 +1,267 @@
+"""The distributed real-time host of one :class:`common.node.Node` (DESIGN.md §2).
+
+Ticks the node at its rate on absolute monotonic deadlines (``t0 + k·period``) so
+sleeping never accumulates drift; a tick that starts more than a period late skips the
+missed deadlines instead of bursting to catch up. Around the node it does what the node
+must not: subscribe, refresh the inbox, stamp and publish the outbox, publish
+``<node>/heartbeat`` and ``<node>/event`` (start, stop, rejected messages, errors) through
+:class:`common.host.NodeHost` like the in-process runtime does, stop
+on SIGINT/SIGTERM, ``node.done()`` or a duration, and close the bus.
+
+Jitter is the tick-period jitter |Δt_start − period|; an overrun is a tick that started
+more than 1 ms after its deadline. Both go into every heartbeat (window since the previous
+heartbeat) and into the returned metrics (whole run).
+"""
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+
+from common.bus import Bus
+from common.host import NodeHost
+from common.node import Node
+
+log = logging.getLogger(__name__)
+
+OVERRUN_NS = 1_000_000  # [ns] a tick starting later than this after its deadline is an overrun
+_HIST_MAX_US = 100_000  # [µs] histogram range; slower ticks land in the last bucket
+
+
+class Histogram:
+    """Whole-run distribution of a µs quantity at 1 µs resolution, O(1) memory."""
+
+    def __init__(self, max_us: int = _HIST_MAX_US) -> None:
+        self.counts = np.zeros(max_us + 1, dtype=np.int64)
+        self.max_us = 0.0
+
+    def add(self, values_us: list[float]) -> None:
+        if not values_us:
+            return
+        a = np.asarray(values_us, dtype=np.float64)
+        self.max_us = max(self.max_us, float(a.max()))
+        idx = np.clip(a, 0, len(self.counts) - 1).astype(np.int64)
+        self.counts += np.bincount(idx, minlength=len(self.counts))
+
+    def percentile(self, q: float) -> float:
+        n = int(self.counts.sum())
+        if n == 0:
+            return 0.0
+        return float(np.searchsorted(np.cumsum(self.counts), q / 100.0 * n, side="left"))
+
+
+def _pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else 0.0
+
+
+class RealtimeHost:
+    """Runs one node against a bus at wall-clock pace. ``run()`` returns the metrics dict.
+
+    Subscriptions, publishers, heartbeats and first-per-reason rejection events are
+    :class:`common.host.NodeHost`'s (the same as in-process); this class adds the pacing,
+    the timing statistics, the periodic rejection summaries and the shutdown.
+    """
+
+    def __init__(self, node: Node, bus: Bus, *, duration_s: float | None = None,  # [s] None: until stopped
+                 heartbeat_hz: float = 2.0,  # [Hz] heartbeat (and rejection summary) rate; 0 disables
+                 close_bus: bool = True, handle_signals: bool = True) -> None:
+        if duration_s is not None and not duration_s >= 0:
+            raise ValueError(f"duration_s must be >= 0 or None, got {duration_s!r}")
+        if not heartbeat_hz >= 0:
+            raise ValueError(f"heartbeat_hz must be >= 0, got {heartbeat_hz!r}")
+        self.node = node
+        self.bus = bus
+        self.duration_s = duration_s
+        self.heartbeat_hz = heartbeat_hz
+        self.close_bus = close_bus
+        self.handle_signals = handle_signals
+        self.host: NodeHost | None = None
+        self._stop = threading.Event()
+        self.stop_reason: str | None = None
+        self._reported: Counter[str] = Counter()  # rejections already announced, per "topic: reason"
+        self.skipped = 0
+        self.overruns = 0
+        self.heartbeats = 0
+        self._jitter_win: list[float] = []  # [µs] since the last heartbeat
+        self._late_win: list[float] = []
+        self._step_win: list[float] = []
+        self._jitter = Histogram()
+        self._late = Histogram()
+        self._step = Histogram()
+        self._t_start: int | None = None
+        self._t_end: int | None = None
+
+    # -- control ----------------------------------------------------------------------
+    def request_stop(self, reason: str = "requested") -> None:
+        """Ask the loop to finish after the current tick (any thread)."""
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        self._stop.set()
+
+    def _on_signal(self, signum, _frame) -> None:
+        if self._stop.is_set():
+            raise KeyboardInterrupt  # a second Ctrl-C means "now"
+        log.info("%s: %s received, stopping", self.node.name, signal.Signals(signum).name)
+        self.request_stop(signal.Signals(signum).name)
+
+    @property
+    def ticks(self) -> int:
+        return self.host.ticks if self.host is not None else 0
+
+    # -- timing statistics ------------------------------------------------------------
+    def _fold_windows(self) -> None:
+        # per-tick values are batched here: one bincount per heartbeat, not one per tick
+        self._jitter.add(self._jitter_win)
+        self._late.add(self._late_win)
+        self._step.add(self._step_win)
+        self._jitter_win, self._late_win, self._step_win = [], [], []
+
+    def _before_heartbeat(self) -> None:
+        host = self.host
+        host.jitter_p50_us = _pct(self._jitter_win, 50)
+        host.jitter_p99_us = _pct(self._jitter_win, 99)
+        host.overruns = self.overruns
+        self._fold_windows()
+        self.heartbeats += 1
+        # NodeHost announces the first rejection per topic and reason; say how many followed
+        summary = []
+        for key, n in host.rejected.items():
+            done = self._reported[key] or 1
+            if n > done:
+                topic, _, reason = key.partition(": ")
+                summary.append(self.node.event(
+                    "rejected", reason[:256],
+                    f"topic {topic}: {n} rejected in total, {n - done} since the last report"))
+            self._reported[key] = n
+        if summary:
+            host.publish(summary)
+
+    # -- loop -------------------------------------------------------------------------
+    def run(self) -> dict:
+        node, bus = self.node, self.bus
+        old_handlers = {}
+        if self.handle_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old_handlers[sig] = signal.signal(sig, self._on_signal)
+        started = False
+        try:
+            self.host = NodeHost(node, bus, heartbeat_hz=self.heartbeat_hz)
+            log.info("%s: starting at %.1f Hz (%s)", node.name, node.rate_hz,
+                     f"{self.duration_s} s" if self.duration_s is not None else "until stopped")
+            self.host.start(bus.now_ns())
+            started = True
+            self._loop()
+        except BaseException as exc:
+            if self.stop_reason is None:
+                self.stop_reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else "error"
+            if started and not isinstance(exc, KeyboardInterrupt):
+                log.exception("%s: stopped by an error", node.name)
+                self._try(lambda: self.host.publish([node.event("error", type(exc).__name__, str(exc)[:4096])]))
+            raise
+        finally:
+            self._t_end = time.monotonic_ns()
+            if started:
+                self._try(lambda: self.host.publish(
+                    [*node.stop(bus.now_ns()),
+                     node.event("stop", self.stop_reason or "", f"{self.ticks} ticks")]))
+            self._fold_windows()
+            for sig, h in old_handlers.items():
+                signal.signal(sig, h)
+            if self.close_bus:
+                self._try(bus.close)
+            log.info("%s: stopped (%s) after %d ticks", node.name, self.stop_reason, self.ticks)
+        return self.metrics()
+
+    def _try(self, fn) -> None:
+        try:
+            fn()
+        except Exception:  # cleanup must go on: log and continue to close the session
+            log.exception("%s: during shutdown", self.node.name)
+
+    def _loop(self) -> None:
+        node, bus, host = self.node, self.bus, self.host
+        period = node.period_ns
+        duration_ns = None if self.duration_s is None else int(self.duration_s * 1e9)
+        t0 = time.monotonic_ns()
+        self._t_start = t0
+        k = 0
+        prev_start: int | None = None
+        while True:
+            deadline = t0 + k * period
+            if duration_ns is not None and deadline - t0 >= duration_ns:
+                self.request_stop("duration")
+            if self._stop.is_set():
+                return
+            wait = deadline - time.monotonic_ns()
+            if wait > 0 and self._stop.wait(wait / 1e9):
+                return
+            start = time.monotonic_ns()
+            late = start - deadline
+            if late > OVERRUN_NS:
+                self.overruns += 1
+            self._late_win.append(max(late, 0) / 1e3)
+            if prev_start is not None:
+                self._jitter_win.append(abs(start - prev_start - period) / 1e3)
+            prev_start = start
+
+            now = bus.now_ns()
+            if host.heartbeat_period_ns and now >= host.next_heartbeat_ns:
+                self._before_heartbeat()
+            host.tick(now)
+            self._step_win.append((time.monotonic_ns() - start) / 1e3)
+            if len(self._step_win) >= 10_000:  # heartbeats off or rare: keep memory bounded
+                self._fold_windows()
+
+            if node.done():
+                self.request_stop("done")
+            k += 1
+            behind = time.monotonic_ns() - (t0 + k * period)
+            if behind >= period:  # more than a whole period behind: skip, don't burst
+                k_next = (time.monotonic_ns() - t0) // period + 1
+                self.skipped += k_next - k
+                k = k_next
+                prev_start = None  # the next interval is not a period: keep it out of the jitter
+
+    # -- results ----------------------------------------------------------------------
+    def metrics(self) -> dict:
+        """Figures of the run so far (whole run once ``run()`` returned)."""
+        t_end = self._t_end or time.monotonic_ns()
+        wall = (t_end - self._t_start) / 1e9 if self._t_start else 0.0
+        host_stats = self.host.stats() if self.host is not None else {}
+        by_reason: Counter[str] = Counter()
+        for key, n in host_stats.get("rejected", {}).items():
+            by_reason[key.partition(": ")[2]] += n
+        return {
+            "node": self.node.name,
+            "rate_hz": self.node.rate_hz,
+            "stop_reason": self.stop_reason,
+            "wall_s": wall,
+            "ticks": self.ticks,
+            "achieved_hz": self.ticks / wall if wall > 0 else 0.0,
+            "skipped_ticks": self.skipped,
+            "overruns": self.overruns,
+            "tick_jitter_p50_us": self._jitter.percentile(50),
+            "tick_jitter_p99_us": self._jitter.percentile(99),
+            "tick_jitter_max_us": self._jitter.max_us,
+            "tick_late_p99_us": self._late.percentile(99),
+            "step_p50_us": self._step.percentile(50),
+            "step_p99_us": self._step.percentile(99),
+            "heartbeats": self.heartbeats,
+            "published": host_stats.get("published", {}),
+            "subscriptions": host_stats.get("subscriptions", {}),
+            "rejected": dict(by_reason),  # reason -> count
+            "rejected_by_topic": host_stats.get("rejected", {}),  # "topic: reason" -> count
+            "node_metrics": self.node.metrics(),
+        }
+
+
+def serve(node: Node, netconfig=None, *, duration_s: float | None = None, heartbeat_hz: float = 2.0) -> dict:
+    """Open a Zenoh bus per ``netconfig`` (a common.netconfig.NetConfig), run ``node`` on it, close it."""
+    from common.zenoh_bus import open_bus
+
+    bus = open_bus(netconfig)
+    return RealtimeHost(node, bus, duration_s=duration_s, heartbeat_hz=heartbeat_hz).run()

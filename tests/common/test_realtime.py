@@ -1,0 +1,229 @@
+"""RealtimeHost: pacing, heartbeats, rejection events and clean shutdown.
+
+The control-flow tests use the in-process bus (no network); the rest run real Zenoh
+sessions on a free loopback port with multicast off, one of them in a child process that
+is stopped with SIGINT. Waits are on conditions with timeouts; no timing asserts.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common.inproc_bus import InProcessBus
+from common.messages import Event, Heartbeat, MasterCommand
+from common.netconfig import NetConfig
+from common.node import Node, Sub
+from common.realtime import RealtimeHost
+from common.zenoh_bus import open_bus
+
+PY = sys.executable
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(pred, timeout_s: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.005)
+
+
+class Echo(Node):
+    """Reads commands FIFO and remembers their seq; publishes nothing of its own."""
+
+    name = "echo"
+    rate_hz = 100.0
+
+    def __init__(self, ticks_to_done: int | None = None, fail_at: int | None = None) -> None:
+        self.seen: list[int] = []
+        self.n = 0
+        self.ticks_to_done = ticks_to_done
+        self.fail_at = fail_at
+        self.stopped = False
+
+    def subscriptions(self):
+        return [Sub("master/command", "fifo")]
+
+    def publications(self):
+        return []
+
+    def step(self, now_ns, inbox):
+        self.n += 1
+        if self.fail_at is not None and self.n == self.fail_at:
+            raise RuntimeError("boom")
+        self.seen.extend(m.seq for m in inbox.new("master/command"))
+        return []
+
+    def stop(self, now_ns):
+        self.stopped = True
+        return [self.event("info", "bye")]
+
+    def done(self):
+        return self.ticks_to_done is not None and self.n >= self.ticks_to_done
+
+
+def tapped(bus) -> list[tuple[str, object]]:
+    out: list[tuple[str, object]] = []
+
+    def cb(topic, data, _recv_ns):
+        kind = topic.rpartition("/")[2]
+        out.append((topic, Event.from_bytes(data) if kind == "event" else Heartbeat.from_bytes(data)))
+    bus.tap(cb, "echo/*")
+    return out
+
+
+def test_duration_gives_exact_tick_count_and_events():
+    bus = InProcessBus()
+    seen = tapped(bus)
+    node = Echo()
+    m = RealtimeHost(node, bus, duration_s=0.3, handle_signals=False).run()
+    assert m["ticks"] == 30 and m["stop_reason"] == "duration" and node.stopped
+    kinds = [(t, getattr(msg, "kind", "hb")) for t, msg in seen]
+    assert kinds[0] == ("echo/event", "start")
+    assert ("echo/heartbeat", "hb") in kinds
+    assert kinds[-2:] == [("echo/event", "info"), ("echo/event", "stop")]
+    assert seen[-1][1].reason == "duration"
+    for key in ("tick_jitter_p50_us", "tick_jitter_p99_us", "overruns", "subscriptions", "rejected", "wall_s"):
+        assert key in m
+    assert m["subscriptions"]["master/command"]["received"] == 0
+
+
+def test_done_stops_and_errors_propagate_after_a_clean_stop():
+    m = RealtimeHost(Echo(ticks_to_done=5), InProcessBus(), handle_signals=False).run()
+    assert m["ticks"] == 5 and m["stop_reason"] == "done"
+    bus = InProcessBus()
+    seen = tapped(bus)
+    node = Echo(fail_at=3)
+    with pytest.raises(RuntimeError, match="boom"):
+        RealtimeHost(node, bus, handle_signals=False).run()
+    kinds = [getattr(msg, "kind", "hb") for _, msg in seen]
+    assert "error" in kinds and kinds[-1] == "stop" and node.stopped
+
+
+def test_request_stop_from_another_thread():
+    host = RealtimeHost(Echo(), InProcessBus(), handle_signals=False)
+    threading.Timer(0.2, host.request_stop).start()
+    m = host.run()
+    assert m["stop_reason"] == "requested" and m["ticks"] >= 1
+
+
+def test_garbage_over_zenoh_is_rejected_announced_and_summarised():
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with open_bus(NetConfig(mode="peer", listen=(ep,), connect=())) as test_bus:
+        events = test_bus.subscribe("echo/event", mode="fifo")
+        got: list[Event] = []
+        node = Echo()
+        host = RealtimeHost(node, open_bus(NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(ep,))),
+                            heartbeat_hz=20.0, handle_signals=False)
+        th = threading.Thread(target=host.run, daemon=True)
+        th.start()
+        try:
+            assert test_bus.wait_for_subscribers("master/command")
+
+            def events_with(kind: str, text: str) -> list[Event]:
+                got.extend(events.take())
+                return [e for e in got if e.kind == kind and text in e.detail]
+
+            wait_until(lambda: events_with("start", ""), what="the start event")
+            test_bus.send_raw("master/command", b"\x93garbage")
+            wait_until(lambda: events_with("rejected", "topic master/command"), what="a rejected event")
+            first = events_with("rejected", "topic master/command")[0]
+            assert first.node == "echo" and first.reason in ("not msgpack", "truncated", "wrong type")
+            bad_field = MasterCommand(x_d=np.array([0.0, np.inf, 0.0])).stamped(1, 1).to_bytes()
+            test_bus.send_raw("master/command", bad_field)
+            wait_until(lambda: events_with("rejected", "MasterCommand.x_d"), what="the field named")
+            pub = test_bus.publisher("master/command")
+            for _ in range(3):
+                pub.publish(MasterCommand())
+            wait_until(lambda: node.seen == [1, 2, 3], what="good commands after garbage")
+            for _ in range(5):
+                test_bus.send_raw("master/command", bad_field)
+            wait_until(lambda: events_with("rejected", "6 rejected in total"), what="the rejection summary")
+            assert len(events_with("rejected", "MasterCommand.x_d")) == 1  # announced once, then summarised
+        finally:
+            host.request_stop()
+            th.join(timeout=10)
+        assert not th.is_alive()
+        m = host.metrics()
+        assert m["rejected"] == {first.reason: 1, "not finite": 6}
+        assert m["subscriptions"]["master/command"]["accepted"] == 3
+        assert m["stop_reason"] == "requested" and host.bus.closed
+
+
+CHILD_NODE = r"""
+import json, sys
+from common.netconfig import NetConfig
+from common.node import Node
+from common.messages import MasterCommand
+from common.realtime import RealtimeHost
+from common.zenoh_bus import open_bus
+
+class Ticker(Node):
+    name = "ticker"
+    rate_hz = 100.0
+    def subscriptions(self):
+        return []
+    def publications(self):
+        return ["master/command"]
+    def step(self, now_ns, inbox):
+        return [("master/command", MasterCommand())]
+
+port = int(sys.argv[1])
+nc = NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{port}",))
+metrics = RealtimeHost(Ticker(), open_bus(nc)).run()
+print(json.dumps(metrics), flush=True)
+"""
+
+
+def test_child_process_at_100_hz_heartbeats_and_sigint_exits_cleanly():
+    port = free_port()
+    with open_bus(NetConfig(mode="peer", listen=(f"tcp/127.0.0.1:{port}",), connect=())) as bus:
+        hbs = bus.subscribe("ticker/heartbeat", mode="fifo")
+        evs = bus.subscribe("ticker/event", mode="fifo")
+        cmds = bus.subscribe("master/command", mode="fifo")
+        child = subprocess.Popen([PY, "-c", CHILD_NODE, str(port)], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+        heartbeats: list[Heartbeat] = []
+        events: list[Event] = []
+        commands: list[MasterCommand] = []
+
+        def collect() -> None:
+            heartbeats.extend(hbs.take())
+            events.extend(evs.take())
+            commands.extend(cmds.take())
+        try:
+            wait_until(lambda: collect() or child.poll() is not None or (len(heartbeats) >= 3 and len(commands) >= 100),
+                       timeout_s=20, what="3 heartbeats and 100 ticks")
+            assert child.poll() is None, child.stderr.read()
+            child.send_signal(signal.SIGINT)
+            out, err = child.communicate(timeout=15)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+        assert child.returncode == 0, err
+        wait_until(lambda: collect() or any(e.kind == "stop" for e in events), timeout_s=5, what="the stop event")
+    hb = heartbeats[-1]
+    assert hb.node == "ticker" and hb.pid == child.pid and hb.version
+    assert [h.seq for h in heartbeats] == list(range(1, len(heartbeats) + 1))
+    assert events[0].kind == "start" and events[-1].kind == "stop" and events[-1].reason == "SIGINT"
+    seqs = [c.seq for c in commands]
+    assert seqs == list(range(1, len(seqs) + 1))  # nothing lost, nothing reordered, up to the stop
+    m = json.loads(out.strip().splitlines()[-1])
+    assert m["stop_reason"] == "SIGINT" and m["ticks"] >= 100 and m["ticks"] == m["published"]["master/command"]
+    assert m["ticks"] == len(seqs)  # the last tick's command made it out before the session closed
+    assert m["heartbeats"] >= 3

@@ -197,7 +197,8 @@ class SlaveState(Message):
     q_d: np.ndarray = _v7("reference joint angles theta_d [rad]", 100.0)
     dq_d: np.ndarray = _v7("reference joint velocities [rad/s]")
     e_theta: np.ndarray = _v7("joint error theta - theta_d [rad]", 100.0)
-    rho: float = F(S.f64(0.0, 100.0, "performance envelope rho(t) [rad]"), 0.0)
+    rho: np.ndarray = F(S.vec(7, 0.0, 100.0, "performance envelope rho_i(t) per joint [rad], 0 = none"),
+                        np.zeros(7))
     q_p: np.ndarray = _v7("parallel-system posture theta_r [rad]", 100.0)
     x_e: np.ndarray = F(S.vec(3, -_POS, _POS, "end-effector position [m]"), np.zeros(3))
     x_d: np.ndarray = F(S.vec(3, -_POS, _POS, "end-effector target [m]"), np.zeros(3))

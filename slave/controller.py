@@ -21,7 +21,7 @@ class HoldController:
         self.q_d = np.array(q0, dtype=float)
         self.dq_d = np.zeros(7)
         self.q_p = self.q_d.copy()
-        self.rho = 0.0
+        self.rho = np.zeros(7)
         self.alpha = 0.0
         self.d = NO_OBSTACLE_DISTANCE_M
         self._kin = ArmKinematics("right")

@@ -57,16 +57,17 @@ def joint_errors(st: dict, out: Path) -> Path:
 
 def envelope(st: dict, out: Path) -> Path | None:
     rho = st["rho"]
-    if not (rho > 0).any():
+    if not (rho > 0).all(axis=1).any():
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4))
     t = st["t"]
     for i in range(7):
         ax.plot(t, st["e_theta"][:, i], lw=1.0, label=JOINTS[i])
-    ax.plot(t, rho, "k--", lw=1.2, label="±ρ(t)")
-    ax.plot(t, -rho, "k--", lw=1.2)
-    ratio = np.max(np.abs(st["e_theta"]), axis=1) / np.where(rho > 0, rho, np.inf)
+    env = rho.min(axis=1)  # the tightest joint envelope; joints whose e(0) widened rho0 sit inside theirs
+    ax.plot(t, env, "k--", lw=1.2, label="±ρ(t)")
+    ax.plot(t, -env, "k--", lw=1.2)
+    ratio = np.max(np.abs(st["e_theta"]) / np.where(rho > 0, rho, np.inf), axis=1)
     ax.set(xlabel="t [s]", ylabel="e_θ [rad]",
            title=f"Errors inside the prescribed envelope (max |e|/ρ = {ratio.max():.3f})")
     ax.legend(ncol=8, fontsize=8)

@@ -97,9 +97,9 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
         e = st["e_theta"]
         m["joint_error_rms_rad"] = np.sqrt(np.mean(e ** 2, axis=0)).tolist()
         rho = st["rho"]
-        has_env = rho > 0
+        has_env = (rho > 0).all(axis=1)
         if has_env.any():
-            ratio = np.max(np.abs(e[has_env]), axis=1) / rho[has_env]
+            ratio = np.max(np.abs(e[has_env]) / rho[has_env], axis=1)
             m["envelope_ratio_max"] = float(ratio.max())
             m["envelope_violations"] = int(np.count_nonzero(ratio >= ENVELOPE_RATIO_LIMIT))
         period = _period_s(cfg)

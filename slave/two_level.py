@@ -1,0 +1,86 @@
+"""The paper's controller (Fig. 1): kinematic level -> (θ_d, θ̇_d) -> dynamic level -> τ.
+
+The kinematic level turns the operator's x_d, ẋ_d and the collision points into a joint
+reference (21); the dynamic level tracks it with the RBF networks and the prescribed
+performance transformation (36). While the watchdog holds, x_d is frozen at its last
+value and ẋ_d is zero, so the arm holds the last target.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from common.config import from_dict
+from common.kinematics import ArmKinematics
+from common.messages import NO_OBSTACLE_DISTANCE_M, CollisionInfo, Learning, MasterCommand
+from slave.config import ControllerConfig
+from slave.dynamic_controller import DynamicController, DynamicParams, NonFiniteTorqueError
+from slave.kinematic_controller import KinematicController, KinematicParams
+
+log = logging.getLogger(__name__)
+
+
+class TwoLevelController:
+    """Kinematic + dynamic level for the right arm; sees only q, dq and the messages."""
+
+    def __init__(self, cfg: ControllerConfig, q0: np.ndarray, dt: float = 1e-3) -> None:
+        self.cfg = cfg
+        self.dt = dt
+        dyn = dict(cfg.dynamic)
+        dyn.setdefault("neural", cfg.neural)
+        dyn.setdefault("error_transform", cfg.error_transform)
+        self.dynamic = DynamicController(from_dict(DynamicParams, dyn, "controller.dynamic"))
+        self.kin = ArmKinematics("right")
+        self.kinematic = KinematicController(from_dict(KinematicParams, cfg.kinematic, "controller.kinematic"),
+                                             self.kin, np.array(q0, float), avoidance=cfg.avoidance,
+                                             restoration=cfg.restoration)
+        self.q_d = np.array(q0, float)
+        self.dq_d = np.zeros(7)
+        self.x_e = self.kin.ee_position(self.q_d)
+        self.x_d = self.x_e.copy()
+        self._xdot_zero = np.zeros(3)
+        self.dynamic.reset(0.0, self.q_d, self.q_d)
+        self.nn_failures = 0
+
+    # read-only views for slave/state
+    @property
+    def rho(self) -> np.ndarray:
+        r = self.dynamic.diag.rho
+        return r if len(r) else np.zeros(7)
+
+    @property
+    def q_p(self) -> np.ndarray:
+        return self.kinematic.q_p
+
+    @property
+    def alpha(self) -> float:
+        return float(self.kinematic.alpha)
+
+    @property
+    def d(self) -> float:
+        return float(min(self.kinematic.d, NO_OBSTACLE_DISTANCE_M))
+
+    def step(self, t: float, q: np.ndarray, dq: np.ndarray, cmd: MasterCommand | None,
+             col: CollisionInfo | None, holding: bool = False) -> np.ndarray:
+        if cmd is not None and cmd.enabled:
+            self.x_d = np.asarray(cmd.x_d)
+            xdot_d = self._xdot_zero if holding else np.asarray(cmd.xdot_d)
+        else:
+            xdot_d = self._xdot_zero
+        arm = col.arms.get("right") if col is not None else None
+        self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, xdot_d, arm)
+        self.x_e = self.kin.ee_position(q)
+        try:
+            return self.dynamic.step(t, self.dt, q, dq, self.q_d, self.dq_d)
+        except NonFiniteTorqueError:
+            # the network diverged and was reset: hold with the plain feedback part this tick
+            self.nn_failures += 1
+            return np.zeros(7)
+
+    def learning(self, t: float) -> Learning | None:
+        diag = self.dynamic.diag
+        norms = self.dynamic.weight_norms()
+        return Learning(t=t, tau_nn=diag.tau_nn if len(diag.tau_nn) else np.zeros(7),
+                        w_g_col_norms=self.dynamic.wg_column_norms(),
+                        w_norms=np.array([norms["M"], norms["C"], norms["G"], norms["f"]]))

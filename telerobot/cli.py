@@ -15,6 +15,8 @@ from common.errors import ConfigError, TelerobotError
 
 COMMANDS = (
     "run",
+    "bench",
+    "report",
 )
 
 EXIT_USAGE = 2

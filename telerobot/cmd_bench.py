@@ -1,0 +1,39 @@
+"""`telerobot bench`: median timings of the hot paths (JSON with --json)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from common.errors import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from telerobot.bench import WORKLOADS
+    p = sub.add_parser(
+        "bench", help="measure the hot paths (medians); --json for machine-readable output",
+        description=(
+            "Median wall times of telerobot's hot paths on this machine: nn_tick_us (one forward "
+            "pass + one learning update of the full-size RBF networks) against memory_floor_us "
+            "(numpy in-place a += b over as many float64 values, measured in the same run), "
+            "slave_tick_us (a whole slave tick), kinematic_tick_us, sim_step_us, "
+            "perception_frame_ms and depth_synth_ms (QVGA), record_msgs_per_s (through Zenoh). "
+            "Workloads: " + ", ".join(WORKLOADS)))
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--only", metavar="NAME", action="append", default=[],
+                   help="run only this workload (repeatable)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from telerobot.bench import WORKLOADS, run
+    bad = [n for n in args.only if n not in WORKLOADS]
+    if bad:
+        raise ConfigError(f"unknown workload(s) {', '.join(bad)}; valid: {', '.join(WORKLOADS)}")
+    result = run(args.only or None, progress=lambda n: print(f"bench: {n} ...", file=sys.stderr))
+    if args.json:
+        print(json.dumps(result, sort_keys=True))
+    else:
+        for k, v in sorted(result.items()):
+            print(f"{k:24s} {v:.3f}" if isinstance(v, float) else f"{k:24s} {v}")
+    return 0

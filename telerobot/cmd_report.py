@@ -1,0 +1,60 @@
+"""`telerobot report FILE --out DIR`: figures and a metrics table from any recording."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report", help="figures and a metrics table from a recording (in-process or distributed)",
+        description=(
+            "Read a telerobot MCAP recording (from `telerobot run`, `telerobot record` or the demo) "
+            "and write DIR/metrics.json, DIR/report.md (a metrics table with the figures) and the "
+            "PNG figures the recording has data for (joint tracking, errors, envelope, T_NN, "
+            "W_G norms, end-effector error, distance and alpha, posture series). A truncated "
+            "recording (killed recorder) is read up to its last complete chunk."))
+    p.add_argument("file", help="recording .mcap")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.set_defaults(func=main)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}: {_fmt(x)}" for k, x in v.items()) or "-"
+    return str(v)
+
+
+def write_report(file: str | Path, out_dir: str | Path) -> dict:
+    from common.recording import read_recording
+    from telerobot import figures, metrics
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rec = read_recording(file)
+    m = metrics.compute(rec)
+    written = figures.write_all(rec, out)
+    m["figures"] = [p.name for p in written]
+    (out / "metrics.json").write_text(json.dumps(m, indent=2, sort_keys=True))
+    meta = rec.metadata.get("telerobot", {})
+    lines = [f"# Report: {Path(file).name}", "",
+             f"scenario `{meta.get('scenario', '?')}`, runtime {meta.get('runtime', '?')}, "
+             f"{rec.duration_s:.2f} s recorded" + ("" if rec.complete else
+                                                  f" (incomplete file: {rec.damage}; {rec.recovered} messages recovered)"),
+             "", "| metric | value |", "|---|---|"]
+    lines += [f"| {k} | {_fmt(v)} |" for k, v in sorted(m.items()) if k != "figures"]
+    lines += ["", *[f"![{p.stem}]({p.name})" for p in written], ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return m
+
+
+def main(args: argparse.Namespace) -> int:
+    m = write_report(args.file, args.out)
+    print(f"wrote {args.out}/report.md, metrics.json and {len(m['figures'])} figures", file=sys.stderr)
+    return 0

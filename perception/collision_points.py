@@ -12,7 +12,8 @@ and |p_cr - p_co| = d.
 
 Estimation from noisy front-surface points: the raw minimum over many noisy points is
 biased low (the extreme of the noise), so d is the mean of the ``k_nearest`` smallest
-distances, and p_co is moved along the p_cr -> p_co direction to match it.
+distances, and p_co is moved along the p_cr -> p_co direction to match it. Samples of a
+fitted obstacle model (``exact``) are noise-free and taken as they are.
 """
 from __future__ import annotations
 
@@ -54,16 +55,17 @@ class ArmCollisionEstimate:
 
 
 @nb.njit(cache=True)
-def arm_distances(pts, J, R, dist, seg, tpar):
-    """For each point: surface distance to the arm, the segment index (0-based) and the
-    segment parameter of the closest axis point."""
+def arm_distances(pts, prad, J, R, dist, seg, tpar):
+    """For each point (a sphere of radius prad, 0 for a plain point): surface distance
+    to the arm, the segment index (0-based) and the segment parameter of the closest
+    axis point."""
     for n in range(pts.shape[0]):
         best = np.inf
         bk = -1
         bt = 0.0
         for k in range(J.shape[0] - 1):
             d, t = _seg_dist(pts[n, 0], pts[n, 1], pts[n, 2], J[k], J[k + 1])
-            d -= R[k]
+            d -= R[k] + prad[n]
             if d < best:
                 best = d
                 bk = k
@@ -84,8 +86,11 @@ class CollisionPointFinder:
         return ArmCollisionEstimate(z, z.copy(), self.config.max_distance, 0, False)
 
     def find(self, obstacle_points: np.ndarray, joint_points: np.ndarray,
-             radii: np.ndarray) -> ArmCollisionEstimate:
-        """``obstacle_points`` (M, 3) [m], ``joint_points`` (8, 3) [m], ``radii`` (7,) [m]."""
+             radii: np.ndarray, point_radii: np.ndarray | None = None,
+             exact: np.ndarray | None = None) -> ArmCollisionEstimate:
+        """``obstacle_points`` (M, 3) [m] (optionally spheres of ``point_radii`` (M,)
+        [m], for fitted obstacle models; ``exact`` (M,) marks such noise-free model
+        samples), ``joint_points`` (8, 3) [m], arm ``radii`` (7,) [m]."""
         J = np.ascontiguousarray(joint_points, dtype=np.float64)
         R = np.ascontiguousarray(radii, dtype=np.float64)
         if J.shape != (N_SEGMENTS + 1, 3) or R.shape != (N_SEGMENTS,):
@@ -94,14 +99,22 @@ class CollisionPointFinder:
         if m == 0:
             return self.none()
         P = np.ascontiguousarray(obstacle_points, dtype=np.float64)
+        prad = (np.zeros(m) if point_radii is None
+                else np.ascontiguousarray(point_radii, dtype=np.float64))
         dist = np.empty(m)
         seg = np.empty(m, np.int64)
         tpar = np.empty(m)
-        arm_distances(P, J, R, dist, seg, tpar)
-        k = min(self.config.k_nearest, m)
-        near = np.argpartition(dist, k - 1)[:k] if k < m else np.arange(m)
-        i = int(near[np.argmin(dist[near])])
-        d = float(max(0.0, np.mean(dist[near])))
+        arm_distances(P, prad, J, R, dist, seg, tpar)
+        i = int(np.argmin(dist))
+        if exact is not None and exact[i]:
+            d = float(max(0.0, dist[i]))
+        else:
+            # measured points: mean of the k nearest measured ones (noise de-biasing)
+            meas = np.flatnonzero(~exact) if exact is not None else np.arange(m)
+            k = min(self.config.k_nearest, meas.size)
+            dm = dist[meas]
+            near = np.argpartition(dm, k - 1)[:k] if k < meas.size else np.arange(meas.size)
+            d = float(max(0.0, np.mean(dm[near])))
         s = int(seg[i])
         axis_pt = J[s] + tpar[i] * (J[s + 1] - J[s])
         v = P[i] - axis_pt

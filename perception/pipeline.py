@@ -18,6 +18,7 @@ from common.errors import ConfigError
 from perception.collision_points import (ArmCollisionEstimate, CollisionConfig,
                                          CollisionPointFinder, N_SEGMENTS)
 from perception.kinect import Intrinsics, pixel_rays
+from perception.obstacle_completion import CompletionConfig, ObstacleCompleter
 from perception.self_identification import SelfIdConfig, SelfIdentifier
 from perception.superpixels import SuperpixelConfig, SuperpixelSegmenter
 
@@ -37,6 +38,7 @@ class PipelineConfig:
     superpixels: SuperpixelConfig = field(default_factory=SuperpixelConfig)
     self_id: SelfIdConfig = field(default_factory=SelfIdConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
+    completion: CompletionConfig = field(default_factory=CompletionConfig)
 
     def __post_init__(self) -> None:
         if self.stride < 1:
@@ -87,6 +89,7 @@ class FramePipeline:
         self.segmenter = SuperpixelSegmenter(self.config.superpixels)
         self.self_id = SelfIdentifier(self.config.self_id)
         self.finder = CollisionPointFinder(self.config.collision)
+        self.completer = ObstacleCompleter(self.config.completion)
         self.last_point_labels: np.ndarray | None = None
         self.last_points: np.ndarray | None = None
 
@@ -108,18 +111,21 @@ class FramePipeline:
         K = self.segmenter.state()[2].shape[0]
         sid = self.self_id.identify(pts, valid, sp, K, capsules)
         t3 = time.perf_counter()
-        obs_pts = pts[sid.point_labels == 2]
+        obs_pts, obs_rad, obs_exact = self.completer.complete(sid.point_labels, pts, valid, z, self._t)
+        t3b = time.perf_counter()
         out = {}
         for arm in arms:
             J, R = arm_chain(capsules, arm)
-            out[arm] = self.finder.find(obs_pts, J, R)
+            out[arm] = self.finder.find(obs_pts, J, R, obs_rad, obs_exact)
         t4 = time.perf_counter()
         act = self.segmenter.active
         self.last_point_labels = sid.point_labels
         self.last_points = pts
         return FrameResult(
             arms=out, centroids=self.segmenter.centroids, sizes=self.segmenter.sizes,
-            labels=sid.superpixel_labels[act].astype(np.int64), obstacle_points=obs_pts,
+            labels=sid.superpixel_labels[act].astype(np.int64),
+            obstacle_points=pts[sid.point_labels == 2],
             timings_ms={"cloud": (t1 - t0) * 1e3, "superpixels": (t2 - t1) * 1e3,
-                        "self_id": (t3 - t2) * 1e3, "collision": (t4 - t3) * 1e3,
+                        "self_id": (t3 - t2) * 1e3, "completion": (t3b - t3) * 1e3,
+                        "collision": (t4 - t3b) * 1e3,
                         "total": (t4 - t0) * 1e3})

@@ -1,8 +1,8 @@
 """The distributed real-time host of one :class:`common.node.Node` (DESIGN.md §2).
 
 Ticks the node at its rate on absolute monotonic deadlines (``t0 + k·period``) so
-sleeping never accumulates drift; a tick that starts more than a period late skips the
-missed deadlines instead of bursting to catch up. Around the node it does what the node
+sleeping never accumulates drift; missed deadlines are run back to back while the host is
+less than ``max_lag_s`` (and one period) behind, and skipped beyond that. Around the node it does what the node
 must not: subscribe, refresh the inbox, stamp and publish the outbox, publish
 ``<node>/heartbeat`` and ``<node>/event`` (start, stop, rejected messages, errors) through
 :class:`common.host.NodeHost` like the in-process runtime does, stop
@@ -68,11 +68,15 @@ class RealtimeHost:
 
     def __init__(self, node: Node, bus: Bus, *, duration_s: float | None = None,  # [s] None: until stopped
                  heartbeat_hz: float = 2.0,  # [Hz] heartbeat (and rejection summary) rate; 0 disables
+                 max_lag_s: float = 0.01,  # [s] further behind than this (and a period), skip missed ticks
                  close_bus: bool = True, handle_signals: bool = True) -> None:
         if duration_s is not None and not duration_s >= 0:
             raise ValueError(f"duration_s must be >= 0 or None, got {duration_s!r}")
         if not heartbeat_hz >= 0:
             raise ValueError(f"heartbeat_hz must be >= 0, got {heartbeat_hz!r}")
+        if not max_lag_s >= 0:
+            raise ValueError(f"max_lag_s must be >= 0, got {max_lag_s!r}")
+        self.max_lag_ns = int(max_lag_s * 1e9)
         self.node = node
         self.bus = bus
         self.duration_s = duration_s
@@ -220,7 +224,9 @@ class RealtimeHost:
                 self.request_stop("done")
             k += 1
             behind = time.monotonic_ns() - (t0 + k * period)
-            if behind >= period:  # more than a whole period behind: skip, don't burst
+            if behind >= max(period, self.max_lag_ns):
+                # a short hiccup is caught up back to back (a fixed-step sim stays on wall time);
+                # after a long stall a burst would only make every later tick late too: skip
                 k_next = (time.monotonic_ns() - t0) // period + 1
                 self.skipped += k_next - k
                 k = k_next

@@ -227,3 +227,27 @@ def test_child_process_at_100_hz_heartbeats_and_sigint_exits_cleanly():
     assert m["stop_reason"] == "SIGINT" and m["ticks"] >= 100 and m["ticks"] == m["published"]["master/command"]
     assert m["ticks"] == len(seqs)  # the last tick's command made it out before the session closed
     assert m["heartbeats"] >= 3
+
+
+class Stall(Echo):
+    """Blocks once for ``stall_s`` at tick ``at``, like a GC pause or a preempted process."""
+
+    def __init__(self, at: int, stall_s: float) -> None:
+        super().__init__()
+        self.at, self.stall_s = at, stall_s
+
+    def step(self, now_ns, inbox):
+        out = super().step(now_ns, inbox)
+        if self.n == self.at:
+            time.sleep(self.stall_s)
+        return out
+
+
+def test_long_stall_skips_missed_ticks_short_one_catches_up():
+    # 100 Hz for 0.4 s = 40 deadlines; a 60 ms stall is beyond max_lag_s: those deadlines are skipped
+    m = RealtimeHost(Stall(at=5, stall_s=0.06), InProcessBus(), duration_s=0.4, handle_signals=False).run()
+    assert m["skipped_ticks"] >= 4 and m["ticks"] + m["skipped_ticks"] == 40 and m["overruns"] >= 1
+    # a 25 ms stall with max_lag_s = 0.1: every deadline still gets its tick, back to back
+    m = RealtimeHost(Stall(at=5, stall_s=0.025), InProcessBus(), duration_s=0.4, max_lag_s=0.1,
+                     handle_signals=False).run()
+    assert m["skipped_ticks"] == 0 and m["ticks"] == 40 and m["overruns"] >= 1

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import logging
 import socket
 import subprocess
@@ -250,3 +251,35 @@ def test_explicit_empty_connect_means_none():
     conf = NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=()).to_zenoh_config()
     assert json.loads(conf.get_json("connect/endpoints")) == []
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+
+
+ROUTER = r"""
+import argparse, sys
+from telerobot import cmd_router
+p = argparse.ArgumentParser()
+cmd_router.register(p.add_subparsers())
+args = p.parse_args(["router", "--listen", f"tcp/127.0.0.1:{sys.argv[1]}", "--duration", "30"])
+sys.exit(args.func(args))
+"""
+
+
+def test_router_command_routes_between_clients():
+    port = free_port()
+    router = subprocess.Popen([PY, "-c", ROUTER, str(port)], stderr=subprocess.PIPE, text=True)
+    try:
+        assert "telerobot router" in router.stderr.readline()
+        client = NetConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))
+        with open_bus(client) as a, open_bus(client) as b:
+            sub = b.subscribe("slave/state", mode="fifo")
+            assert a.wait_for_subscribers("slave/state")
+            pub = a.publisher("slave/state")
+            for _ in range(100):
+                pub.publish(SlaveState())
+            wait_until(lambda: sub.received == 100, what="100 states through the router")
+            assert [m.seq for m in sub.take()] == list(range(1, 101))
+        router.send_signal(signal.SIGINT)
+        assert router.wait(timeout=10) == 0
+    finally:
+        if router.poll() is None:
+            router.kill()
+            router.wait()

@@ -27,6 +27,12 @@ the rho/eta dynamics exactly as (30) defines them.
 Sign conventions: e_theta = theta - theta_d, e_v = dtheta - v_d; tau positive along the
 joint axis as the plant (35) sees it. Learning decreases e_v: see slave/rbfnn.py.
 
+Implementation: the per-joint arithmetic above, the v_dot_d filter, the NN tick
+(slave.rbfnn._nn_tick) and (36) run as one compiled call (``_fused_step``) on a packed
+work array, because a dozen numpy calls on 7-vectors cost more than the arithmetic;
+slave.error_transform holds the same formulas in readable numpy and the reset policy,
+and the tests check that the two agree.
+
 Output torque is clipped to +-tau_max (Baxter effort limits by default); ``saturated``
 says so. The torque is never non-finite: non-finite inputs raise ControllerInputError
 before any state changes; a non-finite result (diverged weights) resets the network,
@@ -40,9 +46,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from numba import njit
+
 from common.errors import ConfigError, TelerobotError
 from slave.error_transform import EnvelopeParams, ErrorTransform
-from slave.rbfnn import RBFGrid, RBFNetworks
+from slave.rbfnn import RBFGrid, RBFNetworks, _nn_tick
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +165,94 @@ class DynamicDiagnostics:
     saturated: bool = False  # some |tau_i| hit tau_max
 
 
+# Rows of the per-joint work array: inputs, gains, branch/rho0, filter state, outputs.
+(_Q, _DQ, _QD, _DQD, _K1, _K2, _KETA, _TMAX, _LO, _HI, _RHO0, _VPREV, _APREV,
+ _E, _RHO, _ETA, _VD, _AD, _EV, _BAR, _TNN, _TAU) = range(22)
+_ROWS = 22
+_OK, _BAD_INPUT, _BAD_TORQUE = 0, 1, 2
+
+
+@njit(cache=True, fastmath=False)
+def _fused_step(V, t, dt, t0, rho_inf, p_rate, eps, tau_f, use_transform, use_nn, has_prev,
+                W, X, centres, inv_w2, Z, U, T, gain_dt, decay, flags):
+    """(28)-(30), the v_dot_d filter, the NN tick and (36) in one compiled call: the
+    same formulas as ErrorTransform/step's documentation, fused because a dozen numpy
+    calls on 7-vectors cost more than the arithmetic. Returns _OK, or _BAD_INPUT before
+    touching any state, or _BAD_TORQUE (the network has already learnt this tick)."""
+    n = V.shape[1]
+    for r in range(4):
+        for i in range(n):
+            if not np.isfinite(V[r, i]):
+                return _BAD_INPUT
+    decay_t = math.exp(-p_rate * max(t - t0, 0.0))
+    alpha = dt / (tau_f + dt)
+    clipped = False
+    ratio = 0.0
+    for i in range(n):
+        e = V[_Q, i] - V[_QD, i]
+        span = (V[_RHO0, i] - rho_inf) * decay_t
+        rho = span + rho_inf
+        rho_dot = -p_rate * span
+        if use_transform:
+            lo = V[_LO, i]
+            hi = V[_HI, i]
+            x = e / rho
+            if x <= lo + eps:
+                x = lo + eps
+                clipped = True
+            elif x >= hi - eps:
+                x = hi - eps
+                clipped = True
+            d_lo = x - lo
+            d_hi = hi - x
+            eta = math.log(d_lo / d_hi)  # (29)
+            p_dot = (hi - lo) / (d_lo * d_hi)
+            v_d = V[_DQD, i] - V[_K1, i] * rho * eta + (rho_dot / rho) * e  # (30)
+            bar = V[_KETA, i] * p_dot * eta / rho
+        else:
+            eta = 0.0
+            v_d = V[_DQD, i] - V[_K1, i] * e
+            bar = 0.0
+        a_d = V[_APREV, i]
+        if has_prev:
+            a_d = a_d + alpha * ((v_d - V[_VPREV, i]) / dt - a_d)
+        V[_E, i] = e
+        V[_RHO, i] = rho
+        V[_ETA, i] = eta
+        V[_VD, i] = v_d
+        V[_AD, i] = a_d
+        V[_EV, i] = V[_DQ, i] - v_d
+        V[_BAR, i] = bar
+        ratio = max(ratio, abs(e) / rho)
+    if use_nn:
+        for i in range(n):
+            X[0, i] = V[_Q, i]
+            X[1, i] = V[_DQ, i]
+            X[2, i] = V[_VD, i]
+            X[3, i] = V[_AD, i]
+        _nn_tick(W, X, centres, inv_w2, Z, U, T, V[_EV], gain_dt, decay, True, V[_TNN])
+    saturated = False
+    for i in range(n):
+        tau = V[_TNN, i] - V[_K2, i] * V[_EV, i] - V[_BAR, i]  # (36)
+        if not np.isfinite(tau):
+            return _BAD_TORQUE
+        lim = V[_TMAX, i]
+        if tau >= lim:
+            tau = lim
+            saturated = True
+        elif tau <= -lim:
+            tau = -lim
+            saturated = True
+        V[_TAU, i] = tau
+    for i in range(n):
+        V[_VPREV, i] = V[_VD, i]
+        V[_APREV, i] = V[_AD, i]
+    flags[0] = ratio
+    flags[1] = 1.0 if clipped else 0.0
+    flags[2] = 1.0 if saturated else 0.0
+    return _OK
+
+
 class DynamicController:
     """(29)-(46) for n joints. Call ``reset`` once with the initial state, then ``step``."""
 
@@ -174,12 +270,45 @@ class DynamicController:
                                   gamma=(params.gamma_M, params.gamma_C, params.gamma_G, params.gamma_f),
                                   sigma=(params.sigma_M, params.sigma_C, params.sigma_G, params.sigma_f), n=n)
         self._tau_f = 1.0 / (2.0 * math.pi * params.vd_dot_cutoff_hz)  # [s]
-        self._v_d_prev = None
-        self._a_d = np.zeros(n)
-        self._zero = np.zeros(n)
+        V = np.zeros((_ROWS, n))
+        V[_K1], V[_K2], V[_KETA], V[_TMAX] = self.k1, self.k2, self.k_eta, self.tau_max
+        self._V = V
+        self._flags = np.zeros(3)
+        self._has_prev = False
+        self._dt = -1.0
+        self._kernel = None
+        if self.nn is None:  # dummies with the kernel's types; never read
+            self._kernel_off = (np.zeros((n, 1)), np.zeros((4, n)), np.zeros((4, n, 3)), np.ones((4, n)),
+                                np.zeros((4, 1)), np.zeros((4, 1)), np.zeros(1), np.zeros(4), np.ones(4))
         self.diag = DynamicDiagnostics()
         self._ready = False
+        self._warm_up()
         log.info("DynamicController n=%d params=%s", n, params)
+
+    def _warm_up(self) -> None:
+        """Compile (or load) the fused step now, not on the first control tick."""
+        V = self._V
+        saved = V.copy()
+        w = None if self.nn is None else self.nn.W.copy()
+        V[_LO], V[_HI], V[_RHO0] = -1.0, 1.0, 1.0
+        V[_Q:_DQD + 1] = 0.0
+        self._has_prev = False
+        self._call(0.0, 1e-3)
+        V[:] = saved
+        if w is not None:
+            self.nn.W[:] = w
+
+    def _call(self, t: float, dt: float) -> int:
+        pr = self.transform.params
+        if self.nn is not None:
+            if dt != self._dt or self._kernel is None:
+                self._kernel = self.nn.kernel_args(dt)
+                self._dt = dt
+            k = self._kernel
+        else:
+            k = self._kernel_off
+        return _fused_step(self._V, t, dt, self.transform.t0, pr.rho_inf, pr.p, pr.ratio_eps, self._tau_f,
+                           self.params.error_transform, self.nn is not None, self._has_prev, *k, self._flags)
 
     def reset(self, t0: float, q, q_d) -> None:
         """Start (or restart) at time t0 [s]: branches and rho0 from e(0) = q - q_d.
@@ -189,8 +318,11 @@ class DynamicController:
         if not math.isfinite(t0):
             raise ControllerInputError(f"t0 must be finite, got {t0!r}")
         self.transform.reset(t0, q - q_d)
-        self._v_d_prev = None
-        self._a_d = np.zeros(self.n)
+        V = self._V
+        V[_LO], V[_HI], V[_RHO0] = self.transform.lo, self.transform.hi, self.transform.rho0
+        V[_VPREV] = 0.0
+        V[_APREV] = 0.0
+        self._has_prev = False
         self._ready = True
 
     def clear_weights(self) -> None:
@@ -209,62 +341,44 @@ class DynamicController:
         """Joint torque (n,) [N m] for state (q [rad], dq [rad/s]) and reference (q_d, dq_d)."""
         if not self._ready:
             raise ControllerInputError("DynamicController.step before reset")
-        q = np.asarray(q, dtype=np.float64)
-        dq = np.asarray(dq, dtype=np.float64)
-        q_d = np.asarray(q_d, dtype=np.float64)
-        dq_d = np.asarray(dq_d, dtype=np.float64)
-        # one cheap scalar test on the hot path; the detailed check only when it fails
-        if not (math.isfinite(q.sum() + dq.sum() + q_d.sum() + dq_d.sum()) and dt > 0.0 and math.isfinite(dt + t)
-                and q.shape == dq.shape == q_d.shape == dq_d.shape == (self.n,)):
+        if not (dt > 0.0 and math.isfinite(dt) and math.isfinite(t)):
+            raise ControllerInputError(f"need finite t and finite dt > 0, got t={t!r} dt={dt!r}")
+        n = self.n
+        if not (np.shape(q) == np.shape(dq) == np.shape(q_d) == np.shape(dq_d) == (n,)):
             for name, v in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d)):
                 self._check(name, v)
-            raise ControllerInputError(f"need finite t and finite dt > 0, got t={t!r} dt={dt!r}")
-        p = self.params
-        e = q - q_d
-        rho, rho_dot = self.transform.rho(t)
-        if p.error_transform:
-            eta, p_dot, _, clipped = self.transform.transform(e, rho)
-            v_d = dq_d - self.k1 * rho * eta + (rho_dot / rho) * e
-            barrier = self.k_eta * p_dot * eta / rho
-        else:
-            eta = self._zero
-            clipped = False
-            v_d = dq_d - self.k1 * e
-            barrier = self._zero
-        if self._v_d_prev is None:
-            a_d = self._a_d
-        else:
-            alpha = dt / (self._tau_f + dt)
-            a_d = self._a_d + alpha * ((v_d - self._v_d_prev) / dt - self._a_d)
-        e_v = dq - v_d
-        if self.nn is not None:
-            tau_nn = self.nn.tick(q, dq, v_d, a_d, e_v, dt)
-        else:
-            tau_nn = self._zero
-        tau = tau_nn - self.k2 * e_v - barrier
-        if not math.isfinite(tau.sum()):
+        V = self._V
+        V[_Q], V[_DQ], V[_QD], V[_DQD] = q, dq, q_d, dq_d
+        code = self._call(t, dt)
+        if code == _BAD_INPUT:
+            for name, v in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d)):
+                self._check(name, v)
+            raise ControllerInputError("non-finite input")  # pragma: no cover (the loop raises)
+        if code == _BAD_TORQUE:
             self.clear_weights()
-            log.error("non-finite torque %s (tau_nn %s); network reset", tau, tau_nn)
-            raise NonFiniteTorqueError(f"non-finite torque {tau}; network weights reset")
-        self._v_d_prev = v_d
-        self._a_d = a_d
-        out = np.clip(tau, -self.tau_max, self.tau_max)
+            log.error("non-finite torque (tau_nn %s); network reset", V[_TNN])
+            raise NonFiniteTorqueError("non-finite torque; network weights reset")
+        self._has_prev = True
+        f = self._flags
+        clipped = f[1] != 0.0
+        if clipped:
+            self.transform.clip_count += 1
         d = self.diag
         d.t = t
-        d.e_theta = e
-        d.rho = rho
-        d.eta = eta
-        d.v_d = v_d
-        d.v_d_dot = a_d
-        d.e_v = e_v
-        d.tau_nn = tau_nn
-        d.tau_barrier = barrier
-        d.tau = out
-        d.envelope_ratio = float(np.max(np.abs(e) / rho))
+        d.e_theta = V[_E].copy()
+        d.rho = V[_RHO].copy()
+        d.eta = V[_ETA].copy()
+        d.v_d = V[_VD].copy()
+        d.v_d_dot = V[_AD].copy()
+        d.e_v = V[_EV].copy()
+        d.tau_nn = V[_TNN].copy()
+        d.tau_barrier = V[_BAR].copy()
+        d.tau = V[_TAU].copy()
+        d.envelope_ratio = float(f[0])
         d.clipped = clipped
         d.clip_count = self.transform.clip_count
-        d.saturated = bool((np.abs(tau) >= self.tau_max).any())
-        return out
+        d.saturated = f[2] != 0.0
+        return d.tau.copy()
 
     # on demand (each costs a pass over the weights): publish at 10 Hz, not 1 kHz
     def weight_norms(self) -> dict[str, float]:
@@ -278,3 +392,10 @@ class DynamicController:
         if self.nn is None:
             return np.zeros(self.n)
         return self.nn.wg_column_norms()
+
+    def learning_snapshot(self) -> tuple[np.ndarray, dict[str, float], np.ndarray]:
+        """(tau_nn, weight_norms, wg_column_norms) for slave/learning, one weight pass."""
+        if self.nn is None:
+            return self.diag.tau_nn.copy(), self.weight_norms(), np.zeros(self.n)
+        norms, wg = self.nn.norms()
+        return self.diag.tau_nn.copy(), norms, wg

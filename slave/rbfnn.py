@@ -372,6 +372,25 @@ def _nn_tick(W, X, centres, inv_w2, Z, U, T, e_v, gain_dt, decay, learn, out):
         out[i] = (_dot(U[0], Z[0], T) + _dot(U[1], Z[1], T)) + (_dot(U[2], Z[2], T) + _dot(U[3], Z[3], T))
 
 
+@njit(cache=True, fastmath=False)
+def _row_block_sumsq(W, bounds, out):
+    """out[i, b] = sum of W[i, bounds[b]:bounds[b+1]]^2: one read pass, no temporaries."""
+    for i in range(W.shape[0]):
+        for b in range(bounds.shape[0] - 1):
+            s0 = 0.0
+            s1 = 0.0
+            k = bounds[b]
+            end = bounds[b + 1]
+            while k + 2 <= end:
+                s0 += W[i, k] * W[i, k]
+                s1 += W[i, k + 1] * W[i, k + 1]
+                k += 2
+            while k < end:
+                s0 += W[i, k] * W[i, k]
+                k += 1
+            out[i, b] = s0 + s1
+
+
 class RBFNetworks:
     """The four networks of (38) in one n x (3nl + 5l) weight matrix, zero-initialised.
 
@@ -411,6 +430,7 @@ class RBFNetworks:
         self._gain_dt = np.zeros(4)
         self._decay = np.ones(4)
         if warm_up:  # compile (or load the cache) now, not on the first control tick
+            self._sumsq()
             _nn_tick(self.W, self._X, self._centres, self._inv_w2, self._Z, self._U, self._T,
                      np.zeros(n), self._gain_dt, self._decay, False, self._out)
 
@@ -439,13 +459,37 @@ class RBFNetworks:
                  self._gain_dt, self._decay, learn, self._out)
         return self._out.copy()
 
+    def kernel_args(self, dt: float) -> tuple:
+        """Arguments of ``_nn_tick`` after X, for callers that fuse the tick into their
+        own compiled step (slave/dynamic_controller.py): (W, X, centres, inv_w2, Z, U, T,
+        gain_dt, decay). The arrays are this object's own; gains are set for dt."""
+        self._dt = dt
+        self._gain_dt = self.gamma * dt
+        self._decay = 1.0 - self.gamma * self.sigma * dt
+        return (self.W, self._X, self._centres, self._inv_w2, self._Z, self._U, self._T,
+                self._gain_dt, self._decay)
+
+    def _sumsq(self) -> np.ndarray:
+        sl = self.block_slices()
+        bounds = np.array([sl["M"].start] + [sl[b].stop for b in BLOCKS], dtype=np.int64)
+        out = np.zeros((self.n, 4))
+        _row_block_sumsq(self.W, bounds, out)
+        return out
+
     def block_norms(self) -> dict[str, float]:
-        """Frobenius norm of each network's weights (W_M, W_C, W_G, W_f)."""
-        return {b: float(np.linalg.norm(self.W[:, s])) for b, s in self.block_slices().items()}
+        """Frobenius norm of each network's weights (W_M, W_C, W_G, W_f). One pass over
+        the weights (~0.1-0.2 ms): meant for the 10 Hz learning topic, not every tick."""
+        ss = self._sumsq().sum(axis=0)
+        return {b: float(np.sqrt(v)) for b, v in zip(BLOCKS, ss)}
 
     def wg_column_norms(self) -> np.ndarray:
         """|column i of W_G| per joint (Fig. 15): the diagonal block of row i."""
-        return np.linalg.norm(self.W[:, self.block_slices()["G"]], axis=1)
+        return np.sqrt(self._sumsq()[:, 2])
+
+    def norms(self) -> tuple[dict[str, float], np.ndarray]:
+        """(block_norms, wg_column_norms) from a single pass."""
+        ss = self._sumsq()
+        return {b: float(np.sqrt(v)) for b, v in zip(BLOCKS, ss.sum(axis=0))}, np.sqrt(ss[:, 2])
 
     def reset(self) -> None:
         self.W[:] = 0.0

@@ -81,6 +81,9 @@ def test_error_falls_cycle_by_cycle_on_periodic_reference():
     norms = c.weight_norms()
     assert set(norms) == {"M", "C", "G", "f"} and all(np.isfinite(v) and v > 0 for v in norms.values())
     assert c.wg_column_norms().shape == (7,) and (c.wg_column_norms() > 0).all()
+    tau_nn, norms2, wg = c.learning_snapshot()
+    assert np.array_equal(tau_nn, c.diag.tau_nn) and np.array_equal(wg, c.wg_column_norms())
+    assert norms2 == pytest.approx(norms, rel=1e-12)
 
 
 @pytest.mark.parametrize("delta", [1.0, 0.5])
@@ -185,3 +188,25 @@ def test_per_joint_lengths_checked_against_n():
                                         theta_mid=0.0, theta_spacing=1.0), n=2)
     c.reset(0.0, np.zeros(2), np.zeros(2))
     assert c.step(0.0, DT, np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)).shape == (2,)
+
+
+def test_fused_step_agrees_with_readable_error_transform():
+    """The compiled step computes (29)/(30) like slave.error_transform does (1e-12)."""
+    from slave.error_transform import ErrorTransform
+
+    p = DynamicParams(neural=False, delta=0.7)
+    c = DynamicController(p)
+    rng = np.random.default_rng(11)
+    e0 = rng.uniform(-0.1, 0.1, 7)
+    c.reset(0.0, Q0 + e0, Q0)
+    et = ErrorTransform(p.envelope(), 7)
+    et.reset(0.0, e0)
+    for k, t in enumerate([0.0, 0.3, 1.1]):
+        e = e0 * (1 - 0.3 * k)
+        c.step(t, DT, Q0 + e, np.zeros(7), Q0, np.zeros(7))
+        rho, rho_dot = et.rho(t)
+        eta, p_dot, _, _ = et.transform(e, rho)
+        assert np.allclose(c.diag.rho, rho, atol=1e-12, rtol=0)
+        assert np.allclose(c.diag.eta, eta, atol=1e-12, rtol=0)
+        assert np.allclose(c.diag.tau_barrier, p.k_eta * p_dot * eta / rho, atol=1e-9, rtol=1e-12)
+        assert np.allclose(c.diag.v_d, -p.k1 * rho * eta + rho_dot / rho * e, atol=1e-12, rtol=0)

@@ -51,7 +51,10 @@ class ZenohBus(Bus):
         try:
             session = zenoh.open(conf)
         except Exception as exc:  # ZError: nothing to listen on, bad TLS files, ...
-            raise BusError(f"could not open a Zenoh session ({netconfig.describe()}): {exc}") from None
+            hint = ""
+            if (netconfig.mode or "peer") == "client":
+                hint = "; a client needs a router: start `telerobot router` (or point --connect at one)"
+            raise BusError(f"could not open a Zenoh session ({netconfig.describe()}): {exc}{hint}") from None
         log.info("zenoh session %s open (%s)", session.info.zid(), netconfig.describe())
         return cls(session, netconfig.robot)
 

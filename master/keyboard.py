@@ -12,7 +12,8 @@ Keys (device axes, as a Phantom Omni reports them; (1) maps them to the robot):
 
 The tip follows the key target through a critically damped second-order filter
 (natural frequency ``omega``, exact discretisation), so x_d and xdot_d stay smooth and
-consistent: a press of ``step`` moves x_d by R_z(beta) S_m step once settled (~0.4 s).
+consistent: a press of ``step`` moves x_d by R_z(beta) S_m step once settled (99.9 % after 0.8 s at
+omega = 12 rad/s; a single 5 mm press peaks at 0.09 m/s).
 
 :class:`JogDevice` is the pure device; :class:`KeyboardUI` owns the terminal (cbreak
 mode, restored on every exit path), reads keys on a thread and draws a status line.
@@ -70,7 +71,7 @@ class JogDevice(Device):
 
     source = "keyboard"
 
-    def __init__(self, step_mm: float = 5.0, omega: float = 20.0) -> None:
+    def __init__(self, step_mm: float = 5.0, omega: float = 12.0) -> None:
         self.step_mm = float(step_mm)  # [mm]
         self.omega = float(omega)  # [rad/s] filter natural frequency
         self._lock = threading.Lock()

@@ -91,6 +91,7 @@ class MasterNode(Node):
         self._approach: tuple[np.ndarray, np.ndarray, float] | None = None
         self._held = self._x0.copy()
         self._clamp_reported = False
+        self._end_t = 0.0
         log.info("master config: %s", cfg)
 
     # -- Node interface ---------------------------------------------------------------
@@ -174,7 +175,8 @@ class MasterNode(Node):
 
     def _set_phase(self, phase: str, now_ns: int, out: Outbox, detail: str) -> None:
         self.phase = phase
-        self._phase_ns = now_ns
+        if phase in ("approach", "run"):
+            self._phase_ns = now_ns  # the input's clock starts at 0 when it runs
         out.append(self.event("mode", phase, detail))
         log.info("master: %s %s", phase, detail)
 
@@ -198,9 +200,12 @@ class MasterNode(Node):
             if dev.source == "keyboard":
                 self._set_phase("quit", now_ns, out, "operator quit")
             else:
+                self._end_t = t
                 self._set_phase("finished", now_ns, out, f"{dev.source} input ended")
         if self.phase == "quit":
             return None
+        if self.phase == "finished":
+            t = self._end_t  # hold the last point (a periodic input would go on moving)
         x_m = np.asarray(dev.position_mm(t), dtype=float)
         v_m = np.asarray(dev.velocity_mm(t), dtype=float)
         enabled = bool(dev.enabled(t))

@@ -17,6 +17,7 @@ COMMANDS = (
     "run",
     "bench",
     "report",
+    "router",
 )
 
 EXIT_USAGE = 2

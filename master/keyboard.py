@@ -24,6 +24,7 @@ import atexit
 import math
 import os
 import select
+import shutil
 import sys
 import termios
 import threading
@@ -167,15 +168,9 @@ class JogDevice(Device):
 
 
 def format_status(node, device: JogDevice) -> str:
-    """One status line: tip, target, slave EE error, obstacle distance, alpha, holds, link age."""
-    cmd = node.last_command
-    parts = [f"[{'ON ' if device.enabled(0) else 'OFF'}] step {device.step_mm:g}mm"]
-    if cmd is not None:
-        xm, xd = cmd.x_m, cmd.x_d
-        parts.append(f"x_m=({xm[0]:+7.1f},{xm[1]:+7.1f},{xm[2]:+7.1f})mm")
-        parts.append(f"x_d=({xd[0]:+.3f},{xd[1]:+.3f},{xd[2]:+.3f})m{' CLAMPED' if cmd.clamped else ''}")
-    else:
-        parts.append(f"{node.phase}...")
+    """One status line, most important first (it is cut at the terminal width): slave EE
+    error, obstacle distance, alpha, holds, link age; then enable, target, tip, step."""
+    parts = []
     st = node.status
     if st is None:
         parts.append("slave: no state")
@@ -186,7 +181,16 @@ def format_status(node, device: JogDevice) -> str:
         link = "ok" if age < 0.2 else "STALE"  # 0.2 s: the slave's own command watchdog
         parts.append(f"|e|={1000 * st.ee_error:5.1f}mm d={st.d:.3f}m a={st.alpha:.2f}"
                      f"{' ' + ','.join(flags) if flags else ''} link {link} {1000 * age:.0f}ms")
-    return " ".join(parts)
+    parts.append("ON " if device.enabled(0) else "OFF")
+    cmd = node.last_command
+    if cmd is not None:
+        xm, xd = cmd.x_m, cmd.x_d
+        parts.append(f"x_d=({xd[0]:+.3f},{xd[1]:+.3f},{xd[2]:+.3f})m{' CLAMPED' if cmd.clamped else ''}")
+        parts.append(f"x_m=({xm[0]:+.1f},{xm[1]:+.1f},{xm[2]:+.1f})mm")
+    else:
+        parts.append(f"{node.phase}...")
+    parts.append(f"step {device.step_mm:g}mm")
+    return " | ".join(parts)
 
 
 class KeyboardUI:
@@ -276,6 +280,8 @@ class KeyboardUI:
     def _draw(self) -> None:
         line = self.status()
         if self.last_action:
-            line += f"  <{self.last_action}>"
-        self.stdout.write("\r\x1b[K" + line)
+            line = f"<{self.last_action}> " + line
+        # one physical line: a wrapped status line would not be overwritten by the next \r
+        width = shutil.get_terminal_size((120, 24)).columns - 1
+        self.stdout.write("\r\x1b[K" + line[:max(width, 20)])
         self.stdout.flush()

@@ -79,8 +79,6 @@ class TwoLevelController:
             return np.zeros(7)
 
     def learning(self, t: float) -> Learning | None:
-        diag = self.dynamic.diag
-        norms = self.dynamic.weight_norms()
-        return Learning(t=t, tau_nn=diag.tau_nn if len(diag.tau_nn) else np.zeros(7),
-                        w_g_col_norms=self.dynamic.wg_column_norms(),
+        tau_nn, norms, wg = self.dynamic.learning_snapshot()
+        return Learning(t=t, tau_nn=tau_nn if len(tau_nn) else np.zeros(7), w_g_col_norms=wg,
                         w_norms=np.array([norms["M"], norms["C"], norms["G"], norms["f"]]))

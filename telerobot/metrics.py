@@ -104,7 +104,9 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
             m["envelope_violations"] = int(np.count_nonzero(ratio >= ENVELOPE_RATIO_LIMIT))
         period = _period_s(cfg)
         if period:
-            m["cycle_rms_rad"] = cycle_rms(t, e, period)
+            start = float((cfg.get("metrics") or {}).get("cycle_start_s", 0.0))
+            sel = t >= t[0] + start
+            m["cycle_rms_rad"] = cycle_rms(t[sel], e[sel], period)
         m["holds_in_state"] = int(np.count_nonzero(np.diff(st["holding"].astype(int)) == 1)) \
             + int(bool(st["holding"][0]))
         m["saturated_samples"] = int(np.count_nonzero(st["saturated"]))

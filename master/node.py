@@ -71,6 +71,18 @@ def make_device(cfg: MasterConfig, mapping: WorkspaceMapping, x0: np.ndarray) ->
     return ScriptedDevice(path, mapping, source=kind)
 
 
+def approach_point(x0: np.ndarray, x1: np.ndarray, v1: np.ndarray, dur: float, t: float):
+    """(x, xdot) of the approach at ``t`` [s]: a quintic from rest at x0 [m] that arrives at
+    x1 with the input's own starting velocity v1 [m/s] (zero acceleration at both ends), so
+    neither x_d nor xdot_d steps when the input takes over (a running ellipse starts at
+    0.25 m/s). With v1 = 0 it is the minimum-jerk move."""
+    tau = min(max(t / dur, 0.0), 1.0)
+    s, ds = min_jerk(tau)
+    h4 = tau**3 * (-4.0 + 7.0 * tau - 3.0 * tau**2)  # quintic Hermite basis of the end velocity
+    dh4 = tau**2 * (-12.0 + 28.0 * tau - 15.0 * tau**2)
+    return x0 + s * (x1 - x0) + dur * h4 * v1, ds / dur * (x1 - x0) + dh4 * v1
+
+
 class MasterNode(Node):
     name = "master"
 
@@ -88,7 +100,7 @@ class MasterNode(Node):
         self._start_ns = 0
         self._phase_ns = 0
         self._x0 = np.asarray(cfg.workspace.home, dtype=float)
-        self._approach: tuple[np.ndarray, np.ndarray, float] | None = None
+        self._approach: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
         self._held = self._x0.copy()
         self._clamp_reported = False
         self._end_t = 0.0
@@ -161,13 +173,16 @@ class MasterNode(Node):
         if self.device is None:
             self.device = make_device(cfg, self.mapping, x0)
         self.device.anchor(self.mapping.to_device(x0))
-        first, _ = self.workspace.clamp(self.mapping.to_robot(self.device.position_mm(0.0)))
+        raw = self.mapping.to_robot(self.device.position_mm(0.0))
+        first, clamped = self.workspace.clamp(raw)
+        v_first = self.workspace.clamp_velocity(
+            raw, self.mapping.velocity_to_robot(self.device.velocity_mm(0.0)), clamped)
         dist = float(np.linalg.norm(first - x0))
         out: Outbox = []
         if cfg.start != "none" and dist > 1e-4:
             # approach_speed is the mean speed; a minimum-jerk peak is 15/8 of it
             dur = max(cfg.approach_s, dist / cfg.approach_speed)
-            self._approach = (x0, first, dur)
+            self._approach = (x0, first, v_first, dur)
             self._set_phase("approach", now_ns, out, f"{dist:.3f} m to the first target in {dur:.2f} s")
         else:
             self._set_phase("run", now_ns, out, "")
@@ -185,17 +200,16 @@ class MasterNode(Node):
         t = (now_ns - self._phase_ns) / 1e9
         source = dev.source
         if self.phase == "approach":
-            x0, x1, dur = self._approach
-            s, ds = min_jerk(t / dur)
-            x_d = x0 + s * (x1 - x0)
-            v_d = ds / dur * (x1 - x0)
+            x0, x1, v1, dur = self._approach
+            x_d, v_d = approach_point(x0, x1, v1, dur, t)
+            x_d, clamped = self.workspace.clamp(x_d)  # the workspace is not convex: stay inside
             if t >= dur:
                 self._set_phase("run", now_ns, out, "")
                 t = 0.0
             else:
                 self._held = x_d
                 return MasterCommand(x_m=self.mapping.to_device(x_d), x_d=x_d, xdot_d=v_d,
-                                     source=f"{source}/approach", enabled=True, clamped=False)
+                                     source=f"{source}/approach", enabled=True, clamped=clamped)
         if self.phase == "run" and dev.finished(t):
             if dev.source == "keyboard":
                 self._set_phase("quit", now_ns, out, "operator quit")

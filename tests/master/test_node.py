@@ -79,8 +79,15 @@ def test_starts_from_the_slave_end_effector_then_runs_the_ellipse():
     np.testing.assert_allclose(first.x_d, x_e, atol=1e-9)  # no step: the first target is the EE
     assert first.source == "ellipse/approach"
     approach = [c for c in cmds if c.source.endswith("/approach")]
-    steps = np.linalg.norm(np.diff([c.x_d for c in cmds], axis=0), axis=1)
+    x = np.array([c.x_d for c in cmds])
+    v = np.array([c.xdot_d for c in cmds])
+    steps = np.linalg.norm(np.diff(x, axis=0), axis=1)
     assert steps.max() < 0.02  # [m] per 10 ms tick: continuous (ellipse peak speed 0.75 m/s)
+    # no velocity step where the ellipse takes over: |dv| per tick under 5 cm/s (ellipse: 1.9 cm/s)
+    assert np.linalg.norm(np.diff(v, axis=0), axis=1).max() < 0.05
+    # xdot_d is the derivative of x_d across approach and run (central differences, 10 ms)
+    fd = (x[2:] - x[:-2]) / (2 * PERIOD / 1e9)
+    np.testing.assert_allclose(v[1:-1], fd, atol=5e-3)
     run = [c for c in cmds if c.source == "ellipse"]
     assert len(approach) > 50 and len(run) > 50
     # the run phase follows (53) with its own clock starting at 0

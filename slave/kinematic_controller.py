@@ -1,0 +1,360 @@
+"""Kinematic level of Yang et al. 2017, section III: (4)-(21), position-only EE task.
+
+Per tick, on the reference posture θ_d (J_e is 3×7, all quantities in the base frame):
+
+    e_x   = x_d − x_e(θ_d),   ẋ_e = ẋ_d + K_e e_x, |ẋ_e| ≤ xdot_max          (5)
+    J†    = J_eᵀ (J_e J_eᵀ + λ² I)⁻¹, N = I − J† J_e   (λ = 0 away from singularities)
+    θ̇_0   = J† ẋ_e + N z_lim                       (z_lim: soft joint-limit push)
+    ẋ_o   = 0 | γ(d) v_max n | v_max n,  n = (p_cr − p_co)/|p_cr − p_co|      (8)
+    z_o   = [ẋ_oᵀ J_o N]† (ẋ_oᵀ ẋ_o − ẋ_oᵀ J_o θ̇_0)                      (10), (15), (17)
+    ẋ_r   = K_r e_r,  e_r = x_r(θ_r) − x_r(θ_d) for S1, E1, W1                 (14)
+    z_r   = [ẋ_rᵀ J_r N]† (ẋ_rᵀ ẋ_r − ẋ_rᵀ J_r θ̇_0)                      (13), (16), (18)
+    θ̇_d   = θ̇_0 + N [α z_o + (1 − α) z_r],  α of (20)                      (19), (21)
+    θ_d  += dt θ̇_d  (after joint-velocity scaling and the joint box)
+
+and the parallel system (11) advances θ_r (``slave.parallel_system``).
+
+Choices (the paper leaves them open):
+
+* θ_d, not the measured θ. The level is a pure reference generator, as Lemma 1 assumes
+  (θ = θ_d): feeding the measured θ back would couple the kinematic loop with the dynamic
+  level's tracking error (and e_θ = θ − θ_d would partly cancel itself). Only the
+  obstacle comes from the real arm: p_cr, p_co, d, l as perception measured them.
+* J_o. The paper takes "the first l columns of J_e"; here J_o is the Jacobian of the
+  world point p_cr rigidly attached to link l of the θ_d arm (``point_jacobian``), with
+  columns > l zero. Same sparsity and rank as the paper's, but it is the velocity of
+  p_cr itself — the first l columns of J_e are the EE's velocity due to those joints,
+  which points in a different direction whenever p_cr is not the EE. Using p_cr from the
+  real arm on the θ_d arm is off by about |e_θ| × lever (≤ ρ(t) × 0.4 m), small next
+  to d_o.
+* z_lim is included in θ̇_0 so (17), (18) account for it: the reduced constraints are
+  met exactly with the limit push on.
+* The 1×7 rows are inverted as rᵀ/(r rᵀ + ε²) with ε = row_damping · sqrt(|v|² + v_floor²)
+  (v = ẋ_o or ẋ_r): relative damping, because r scales with |v| — a p_cr that moves less
+  than row_damping [m/rad] per unit null-space motion is poorly placed and gets a
+  bounded, not a huge, z; the floor fades z out when |v| ≲ v_floor, where the direction
+  of v is noise (restoration with e_r ≈ 0).
+* avoidance off: z_o = 0 and α = 0 (restoration is not weakened near an obstacle nobody
+  avoids). restoration off: z_r = 0.
+* x_d None (no command yet, or a hold): the last target is held, ẋ_d = 0.
+* Joint limits: the URDF box shrunk by ``joint_margin``; a null-space push inside a
+  ``limit_band`` strip; velocities of joints pinned on the box and moving outwards are
+  zeroed, then θ̇_d is scaled uniformly to ``velocity_fraction`` × the URDF velocity
+  limits (headroom for the dynamic level's v_d), then θ_d is clamped into the box.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.config import require
+from common.errors import TelerobotError
+from common.kinematics import ArmKinematics
+from common.messages import NO_OBSTACLE_DISTANCE_M, ArmCollision
+from common.robot_model import JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE, RESTORATION_POINTS, VELOCITY_LIMITS
+from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, tick
+from slave.parallel_system import JointLimits, ParallelSystem
+from slave.pinv import damped_pinv_auto
+
+log = logging.getLogger(__name__)
+
+N_JOINTS = 7
+EE_INDEX = 7  # index of the EE in ArmKinematics.joint_points
+_ZERO3 = np.zeros(3)
+_ZERO7 = np.zeros(7)
+_ZERO3.setflags(write=False)
+_ZERO7.setflags(write=False)
+
+
+class KinematicInputError(TelerobotError, ValueError):
+    """A step() input is non-finite, of the wrong shape, or dt <= 0; state untouched."""
+
+
+@dataclass(frozen=True)
+class KinematicParams:
+    """``controller.kinematic``: gains and thresholds of (5)-(21).
+
+    k_e, d_o and xdot_max are the authors' code's values. The others are ours:
+    d_c = 0.10 m keeps about a capsule radius plus perception noise between arm surface
+    and obstacle; d_r = 0.15 m hands over fully to avoidance well before d_c;
+    v_max = 0.3 m/s is faster than the scripted obstacles yet within what the shoulder
+    joints (1.5 rad/s at a 0.4 m elbow lever) can deliver; k_r = 2 /s restores a
+    0.5 rad posture offset within ~2 s without the restoring motion dominating the EE
+    loop (k_r ≪ k_e).
+    """
+
+    k_e: float = 25.0  # [1/s] EE loop gain K_e of (5)
+    xdot_max: float = 1.0  # [m/s] Cartesian speed limit on ẋ_e
+    d_o: float = 0.25  # [m] (8), (20): avoidance starts below this distance
+    d_c: float = 0.10  # [m] (8): minimum allowed distance, full v_max below
+    d_r: float = 0.15  # [m] (20): α = 1 (pure avoidance) below; d_r < d_o
+    v_max: float = 0.3  # [m/s] (8): maximum avoiding speed of p_cr
+    k_r: float = 2.0  # [1/s] K_r of (14), restoring gain
+    k_p: float = 25.0  # [1/s] EE feedback of the parallel system onto the θ_d EE
+    w0: float = 0.03  # [m³/rad³] manipulability below which J_e† is damped
+    lambda_max: float = 0.05  # [m/rad] damping at manipulability 0
+    row_damping: float = 0.02  # [m/rad] relative damping of the reduced rows (17), (18)
+    row_velocity_floor: float = 0.002  # [m/s] reduced rows fade out below this |ẋ_o|, |ẋ_r|
+    joint_margin: float = 0.02  # [rad] θ_d kept this far inside the URDF limits
+    limit_band: float = 0.2  # [rad] strip inside the box where the null-space push acts
+    limit_gain: float = 5.0  # [1/s] null-space push per rad of depth into the strip
+    velocity_fraction: float = 0.9  # θ̇_d capped at this fraction of the URDF velocity limits
+
+    def __post_init__(self) -> None:
+        p = "controller.kinematic"
+        require(self.k_e > 0, f"{p}.k_e must be > 0 [1/s], got {self.k_e}")
+        require(self.xdot_max > 0, f"{p}.xdot_max must be > 0 [m/s], got {self.xdot_max}")
+        require(0 < self.d_c < self.d_o, f"{p}: need 0 < d_c < d_o [m], got d_c={self.d_c}, d_o={self.d_o}")
+        require(0 <= self.d_r < self.d_o, f"{p}: need 0 <= d_r < d_o [m], got d_r={self.d_r}, d_o={self.d_o}")
+        require(self.v_max >= 0, f"{p}.v_max must be >= 0 [m/s], got {self.v_max}")
+        require(self.k_r >= 0, f"{p}.k_r must be >= 0 [1/s], got {self.k_r}")
+        require(self.k_p >= 0, f"{p}.k_p must be >= 0 [1/s], got {self.k_p}")
+        require(self.w0 > 0, f"{p}.w0 must be > 0, got {self.w0}")
+        require(self.lambda_max > 0, f"{p}.lambda_max must be > 0 [m/rad], got {self.lambda_max}")
+        require(self.row_damping > 0, f"{p}.row_damping must be > 0 [m/rad], got {self.row_damping}")
+        require(self.row_velocity_floor >= 0, f"{p}.row_velocity_floor must be >= 0 [m/s]")
+        require(0 <= self.joint_margin <= 0.2, f"{p}.joint_margin must be in [0, 0.2] rad, got {self.joint_margin}")
+        require(self.limit_band >= 0 and self.limit_gain >= 0, f"{p}.limit_band and limit_gain must be >= 0")
+        require(0 < self.velocity_fraction <= 1, f"{p}.velocity_fraction must be in (0, 1], got {self.velocity_fraction}")
+
+
+def reduced_null_motion(v: np.ndarray, jac: np.ndarray, nproj: np.ndarray, dq0: np.ndarray,
+                        damping: float, v_floor: float) -> np.ndarray:
+    """The dimension-reduction solution (15)-(18): the minimum-norm z [rad/s] with
+
+        vᵀ J (θ̇_0 + N z) = vᵀ v,
+
+    i.e. the point(s) of J move by v as projected on v, through the null space N only
+    (the EE task θ̇_0 untouched). Damped as rᵀ/(r rᵀ + ε²), ε = damping·sqrt(|v|²+v_floor²).
+    """
+    vv = float(v @ v)
+    if vv == 0.0:
+        return _ZERO7
+    vj = v @ jac
+    row = vj @ nproj
+    s = vv - float(vj @ dq0)
+    eps2 = damping * damping * (vv + v_floor * v_floor)
+    return row * (s / (float(row @ row) + eps2))
+
+
+def blend_alpha(d: float, d_o: float, d_r: float) -> float:
+    """α of (20): 0 at d ≥ d_o, 1 at d ≤ d_r, linear between."""
+    if d >= d_o:
+        return 0.0
+    if d <= d_r:
+        return 1.0
+    return (d_o - d) / (d_o - d_r)
+
+
+def avoiding_speed(d: float, d_o: float, d_c: float, v_max: float) -> float:
+    """|ẋ_o| of (8): 0 at d ≥ d_o, v_max at d ≤ d_c, γ(d) v_max between."""
+    if d >= d_o:
+        return 0.0
+    if d <= d_c:
+        return v_max
+    return v_max * (d_o - d) / (d_o - d_c)
+
+
+def _vec(x, n: int, what: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise KinematicInputError(f"{what} must be {n} finite numbers, got {x!r}")
+    return a
+
+
+class KinematicController:
+    """The kinematic level: x_d, ẋ_d, collision → θ_d, θ̇_d (see the module docstring).
+
+    Diagnostics after each ``step`` (fresh arrays every tick, never mutated later):
+    ``x_e`` EE of θ_d at the start of the tick [m] (so e_x = x_d − x_e), ``e_x`` [m],
+    ``xdot_e`` [m/s], ``alpha``, ``d`` [m] (NO_OBSTACLE_DISTANCE_M without obstacle),
+    ``q_p`` θ_r after the tick [rad], ``xdot_o`` [m/s], ``z_o``, ``z_r`` [rad/s],
+    ``x_d`` the target in use [m], ``manipulability``, ``damping`` (λ of J_e†).
+    """
+
+    def __init__(self, params: KinematicParams, kin: ArmKinematics, q0=NATURAL_POSTURE,
+                 avoidance: bool = True, restoration: bool = True, fast: bool = True) -> None:
+        self.params = params
+        self.avoidance = bool(avoidance)
+        self.restoration = bool(restoration)
+        self.fast = bool(fast)
+        self._kin = kin
+        m = params.joint_margin
+        self.limits = JointLimits(lower=JOINT_LOWER + m, upper=JOINT_UPPER - m,
+                                  vmax=params.velocity_fraction * VELOCITY_LIMITS,
+                                  band=params.limit_band, gain=params.limit_gain)
+        self._ridx = list(RESTORATION_POINTS)
+        self._parallel = ParallelSystem(kin, self.limits, params.k_p, params.w0, params.lambda_max,
+                                        RESTORATION_POINTS)
+        if self.fast:
+            self._snap_d = FKSnapshot(kin, RESTORATION_POINTS)
+            self._snap_r = FKSnapshot(kin, RESTORATION_POINTS)
+            self._ridx_arr = np.array(RESTORATION_POINTS, dtype=np.int64)
+            prm = {**{f: getattr(params, f) for f in PARAM_NAMES}, "limit_band": self.limits.band}
+            self._prm = np.array([float(prm[f]) for f in PARAM_NAMES])
+        log.info("kinematic level: %s, avoidance=%s, restoration=%s, fast=%s",
+                 params, self.avoidance, self.restoration, self.fast)
+        self.reset(q0)
+
+    # -- state ------------------------------------------------------------------------
+    def reset(self, q0) -> None:
+        """Start again from posture q0 [rad] (clamped into the joint box), holding its EE."""
+        q0 = _vec(q0, N_JOINTS, "q0")
+        q = self.limits.clamp(q0)
+        if not np.array_equal(q, q0):
+            log.warning("q0 outside the joint box by up to %.3f rad: clamped", float(np.max(np.abs(q - q0))))
+        self._q = q
+        self._dq = np.zeros(N_JOINTS)
+        self._parallel.reset(q)
+        self._x_hold = self._kin.ee_position(q)
+        self._n_last = None  # last valid avoiding direction (p_cr on p_co gives none)
+        self.x_d = self._x_hold.copy()
+        self.x_e = self._x_hold.copy()
+        self.e_x = np.zeros(3)
+        self.xdot_e = np.zeros(3)
+        self.alpha = 0.0
+        self.d = NO_OBSTACLE_DISTANCE_M
+        self.xdot_o = _ZERO3
+        self.z_o = _ZERO7
+        self.z_r = _ZERO7
+        self.manipulability = 0.0
+        self.damping = 0.0
+
+    @property
+    def theta_d(self) -> np.ndarray:
+        return self._q
+
+    @property
+    def dtheta_d(self) -> np.ndarray:
+        return self._dq
+
+    @property
+    def q_p(self) -> np.ndarray:
+        return self._parallel.q
+
+    # -- tick -------------------------------------------------------------------------
+    def _check(self, dt, x_d, xdot_d, collision):
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise KinematicInputError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        if collision is not None and collision.obstacle:
+            _vec(collision.p_cr, 3, "collision.p_cr")
+            _vec(collision.p_co, 3, "collision.p_co")
+            if not (math.isfinite(collision.d) and collision.d >= 0):
+                raise KinematicInputError(f"collision.d must be finite and >= 0, got {collision.d!r}")
+            if not 0 <= int(collision.links_above) <= N_JOINTS:
+                raise KinematicInputError(f"collision.links_above must be in 0..7, got {collision.links_above}")
+        if x_d is None:
+            return self._x_hold, _ZERO3
+        x_d = _vec(x_d, 3, "x_d")
+        xdot_d = _ZERO3 if xdot_d is None else _vec(xdot_d, 3, "xdot_d")
+        return x_d, xdot_d
+
+    def _obstacle(self, collision):
+        """(d, α, ẋ_o, l, p_cr) of (8), (20) for this tick; zeros when nothing is near."""
+        if collision is None or not collision.obstacle:
+            return NO_OBSTACLE_DISTANCE_M, 0.0, _ZERO3, 0, _ZERO3
+        p = self.params
+        d = float(collision.d)
+        if not self.avoidance:
+            return d, 0.0, _ZERO3, 0, _ZERO3
+        p_cr = np.asarray(collision.p_cr, dtype=float)
+        diff = p_cr - np.asarray(collision.p_co, dtype=float)
+        nrm = math.sqrt(float(diff @ diff))
+        if nrm > 1e-9:
+            self._n_last = diff / nrm
+        speed = avoiding_speed(d, p.d_o, p.d_c, p.v_max)
+        if speed == 0.0 or self._n_last is None:
+            return d, blend_alpha(d, p.d_o, p.d_r), _ZERO3, 0, p_cr
+        return d, blend_alpha(d, p.d_o, p.d_r), speed * self._n_last, int(collision.links_above), p_cr
+
+    def step(self, dt: float, x_d, xdot_d, collision: ArmCollision | None):
+        """One tick of dt [s]: target x_d [m] (None: hold the last one), feed-forward
+        ẋ_d [m/s] (None: 0), the arm's collision points (None / obstacle False: none).
+        Returns (θ_d (7,) [rad], θ̇_d (7,) [rad/s]) after the tick. Raises
+        KinematicInputError on bad input, before any state changes."""
+        x_d, xdot_d = self._check(dt, x_d, xdot_d, collision)
+        if x_d is not self._x_hold:
+            self._x_hold = x_d.copy()
+        d, alpha, xdot_o, l, p_cr = self._obstacle(collision)
+        restore = self.restoration and alpha < 1.0 and self.params.k_r > 0
+        if self.fast:
+            q_new, dq = self._step_fast(dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore)
+        else:
+            q_new, dq = self._step_reference(dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore)
+        self._q, self._dq = q_new, dq
+        self.x_d, self.alpha, self.d, self.xdot_o = x_d, alpha, d, xdot_o
+        return q_new, dq
+
+    def _step_fast(self, dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore):
+        sd, sr, lim, par = self._snap_d, self._snap_r, self.limits, self._parallel
+        # one compiled signature: numba types read-only arrays separately
+        x_d, xdot_d, xdot_o, p_cr = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, xdot_o, p_cr))
+        sd.update(self._q)
+        sr.update(par.q)
+        (q_new, dq, qr_new, e_x, xdot_e, self.z_o, self.z_r, self.manipulability, self.damping) = tick(
+            self._q, par.q, float(dt), x_d, xdot_d, sd.J6, sd.P, sr.J6, sr.P, xdot_o, l, p_cr,
+            alpha, restore, self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax)
+        par.points, par.x_e, par.q = sr.P[:-1].copy(), sr.P[-1].copy(), qr_new
+        self.x_e, self.e_x, self.xdot_e = sd.P[-1].copy(), e_x, xdot_e
+        return q_new, dq
+
+    def _step_reference(self, dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore):
+        """The readable numpy version of the same tick, through ArmKinematics and slave.pinv."""
+        p, kin, q, lim = self.params, self._kin, self._q, self.limits
+        pts = kin.joint_points(q)
+        jac = kin.ee_jacobian(q)
+        x_e = pts[EE_INDEX]
+        e_x = x_d - x_e
+        xdot_e = xdot_d + p.k_e * e_x  # (5)
+        sp = math.sqrt(float(xdot_e @ xdot_e))
+        if sp > p.xdot_max:
+            xdot_e = xdot_e * (p.xdot_max / sp)
+        jp, nproj, w, lam = damped_pinv_auto(jac, p.w0, p.lambda_max)
+        dq0 = jp @ xdot_e + nproj @ lim.push(q)
+
+        z_o = _ZERO7
+        if l >= 1:
+            j_o = kin.point_jacobian(q, l - 1, p_cr)  # p_cr on link l of the θ_d arm
+            z_o = reduced_null_motion(xdot_o, j_o, nproj, dq0, p.row_damping, p.row_velocity_floor)  # (17)
+        if restore:  # Jacobians at θ_d before the parallel system moves the FK cache to θ_r
+            j_r = np.vstack([kin.point_jacobian(q, i - 1, pts[i]) for i in self._ridx])
+        self._parallel.step(dt, xdot_e, x_e)  # (11); .points = x_r(θ_r) of this tick
+        z_r = _ZERO7
+        if restore:
+            xdot_r = p.k_r * (self._parallel.points - pts[self._ridx]).reshape(-1)  # (14)
+            z_r = reduced_null_motion(xdot_r, j_r, nproj, dq0, p.row_damping, p.row_velocity_floor)  # (18)
+
+        dq = dq0 + nproj @ (alpha * z_o + (1.0 - alpha) * z_r)  # (21)
+        dq = lim.admissible(q, dq)
+        q_int = q + dt * dq
+        q_new = lim.clamp(q_int)
+        clipped = q_new != q_int
+        if clipped.any():
+            dq = np.where(clipped, (q_new - q) / dt, dq)
+        self.x_e, self.e_x, self.xdot_e = x_e, e_x, xdot_e
+        self.z_o, self.z_r, self.manipulability, self.damping = z_o, z_r, w, lam
+        return q_new, dq
+
+
+def bench_kinematic_tick_us(repeats: int = 3000, warmup: int = 300) -> float:
+    """Median wall time [µs] of one full ``step`` with everything active: a moving
+    target, an obstacle near the elbow with d_r < d < d_o (so z_o, z_r, α, the parallel
+    system all run), FK + Jacobians via Pinocchio included."""
+    ctl = KinematicController(KinematicParams(), ArmKinematics("right"), NATURAL_POSTURE)
+    x0 = ctl.x_e.copy()
+    elbow = ArmKinematics("right").joint_points(NATURAL_POSTURE)[3]
+    col = ArmCollision(p_cr=elbow, p_co=elbow + np.array([0.0, 0.0, 0.2]), d=0.2, links_above=3, obstacle=True)
+    times = []
+    for k in range(warmup + repeats):
+        t = k * 1e-3
+        x = x0 + np.array([0.0, 0.05 * math.sin(2 * math.pi * t / 2.5), 0.0])
+        v = np.array([0.0, 0.05 * 2 * math.pi / 2.5 * math.cos(2 * math.pi * t / 2.5), 0.0])
+        t0 = time.perf_counter()
+        ctl.step(1e-3, x, v, col)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times[warmup:]) * 1e6

@@ -1,0 +1,229 @@
+"""Compiled tick of the kinematic level: the algebra of (5)-(21) and (11) in one numba
+call, fed by one Pinocchio ``computeJointJacobians`` per posture.
+
+Same mathematics as the readable numpy path of ``KinematicController(fast=False)`` (which
+goes through ``ArmKinematics.point_jacobian`` and ``slave.pinv``); the tests check the two
+agree. It exists because at 3×7 sizes every numpy call costs ~1 µs of dispatch, and a
+tick needs ~100 of them: the numpy path takes ~150 µs here, this one ~20-30 µs.
+
+Jacobians: Pinocchio's world spatial Jacobian J6 (rows 0..2 the linear velocity of the
+point at the world origin, 3..5 the angular velocity) gives the velocity of any world
+point p on the link after joint k−1 as column j < k: J6[0:3, j] + J6[3:6, j] × p (the
+same formula as ``ArmKinematics.point_jacobian``), zero for j ≥ k.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from common.errors import ConfigError
+from common.kinematics import ArmKinematics
+
+N_JOINTS = 7
+
+# order of the float parameters of ``tick`` (packed once by the controller)
+PARAM_NAMES = ("k_e", "xdot_max", "k_r", "k_p", "w0", "lambda_max", "row_damping",
+               "row_velocity_floor", "limit_band", "limit_gain")
+
+
+class FKSnapshot:
+    """FK + joint Jacobians of one posture with a private Pinocchio data: the restoration
+    points and the EE (rows of ``P``) and the world spatial Jacobian ``J6`` (6, 7)."""
+
+    def __init__(self, kin: ArmKinematics, point_indices: tuple[int, ...]) -> None:
+        self.model = kin.model
+        self.data = kin.model.createData()
+        fid = self.model.getFrameId(f"{kin.arm}_gripper")
+        frame = self.model.frames[fid]
+        if frame.parentJoint != N_JOINTS:
+            raise ConfigError(f"{kin.arm}_gripper is not attached after the last arm joint")
+        self._ee_local = np.array(frame.placement.translation)
+        self._idx = tuple(int(i) + 1 for i in point_indices)  # joint point i = oMi[i + 1]
+        self.P = np.zeros((len(self._idx) + 1, 3))  # [m] points, then the EE
+        self.J6 = np.zeros((6, N_JOINTS))
+
+    def update(self, q: np.ndarray) -> None:
+        pin.computeJointJacobians(self.model, self.data, q)
+        omi = self.data.oMi
+        P = self.P
+        for r, i in enumerate(self._idx):
+            P[r] = omi[i].translation
+        m = omi[N_JOINTS]
+        P[-1] = m.rotation @ self._ee_local + m.translation
+        self.J6 = self.data.J
+
+
+@njit(cache=True)
+def point_jac(J6, p, k):
+    """(3, 7) Jacobian of world point p on the link after joint k−1 (columns ≥ k zero)."""
+    out = np.zeros((3, N_JOINTS))
+    for j in range(k):
+        wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
+        out[0, j] = J6[0, j] + wy * p[2] - wz * p[1]
+        out[1, j] = J6[1, j] + wz * p[0] - wx * p[2]
+        out[2, j] = J6[2, j] + wx * p[1] - wy * p[0]
+    return out
+
+
+@njit(cache=True)
+def pinv3(J, w0, lambda_max):
+    """(J† (7,3), N = I − J†J (7,7), manipulability w, λ) for a 3×7 J, as slave.pinv."""
+    g = np.zeros((3, 3))  # explicit loops: numba's matmul needs SciPy's BLAS
+    for a in range(3):
+        for b in range(a, 3):
+            s = 0.0
+            for j in range(N_JOINTS):
+                s += J[a, j] * J[b, j]
+            g[a, b] = s
+            g[b, a] = s
+    c00 = g[1, 1] * g[2, 2] - g[1, 2] * g[1, 2]
+    c01 = g[0, 2] * g[1, 2] - g[0, 1] * g[2, 2]
+    c02 = g[0, 1] * g[1, 2] - g[0, 2] * g[1, 1]
+    det = g[0, 0] * c00 + g[0, 1] * c01 + g[0, 2] * c02
+    w = math.sqrt(max(det, 0.0))
+    lam = 0.0 if w >= w0 else lambda_max * (1.0 - w / w0)
+    if lam != 0.0:
+        l2 = lam * lam
+        for a in range(3):
+            g[a, a] += l2
+        c00 = g[1, 1] * g[2, 2] - g[1, 2] * g[1, 2]
+        c01 = g[0, 2] * g[1, 2] - g[0, 1] * g[2, 2]
+        c02 = g[0, 1] * g[1, 2] - g[0, 2] * g[1, 1]
+        det = g[0, 0] * c00 + g[0, 1] * c01 + g[0, 2] * c02
+    inv = np.empty((3, 3))
+    s = 1.0 / det
+    inv[0, 0], inv[0, 1], inv[0, 2] = c00 * s, c01 * s, c02 * s
+    inv[1, 0], inv[2, 0] = c01 * s, c02 * s
+    inv[1, 1] = (g[0, 0] * g[2, 2] - g[0, 2] * g[0, 2]) * s
+    inv[1, 2] = (g[0, 1] * g[0, 2] - g[0, 0] * g[1, 2]) * s
+    inv[2, 1] = inv[1, 2]
+    inv[2, 2] = (g[0, 0] * g[1, 1] - g[0, 1] * g[0, 1]) * s
+    jp = np.zeros((N_JOINTS, 3))
+    for i in range(N_JOINTS):
+        for b in range(3):
+            jp[i, b] = J[0, i] * inv[0, b] + J[1, i] * inv[1, b] + J[2, i] * inv[2, b]
+    nproj = np.zeros((N_JOINTS, N_JOINTS))
+    for i in range(N_JOINTS):
+        for j in range(N_JOINTS):
+            nproj[i, j] = (1.0 if i == j else 0.0) - (jp[i, 0] * J[0, j] + jp[i, 1] * J[1, j] + jp[i, 2] * J[2, j])
+    return jp, nproj, w, lam
+
+
+@njit(cache=True)
+def _push(q, lo, hi, band, gain):
+    out = np.zeros(N_JOINTS)
+    for i in range(N_JOINTS):
+        a = lo[i] + band - q[i]
+        b = q[i] - (hi[i] - band)
+        out[i] = gain * (max(a, 0.0) - max(b, 0.0))
+    return out
+
+
+@njit(cache=True)
+def _admissible(q, dq, lo, hi, vmax):
+    out = dq.copy()
+    ratio = 0.0
+    for i in range(N_JOINTS):
+        if (q[i] <= lo[i] and out[i] < 0.0) or (q[i] >= hi[i] and out[i] > 0.0):
+            out[i] = 0.0
+        ratio = max(ratio, abs(out[i]) / vmax[i])
+    if ratio > 1.0:
+        for i in range(N_JOINTS):
+            out[i] /= ratio
+    return out
+
+
+@njit(cache=True)
+def _matvec7(a, x):
+    out = np.zeros(N_JOINTS)
+    for i in range(N_JOINTS):
+        s = 0.0
+        for j in range(a.shape[1]):
+            s += a[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def _rowvec(v, J):
+    """vᵀ J for v (3,), J (3, 7)."""
+    out = np.zeros(N_JOINTS)
+    for j in range(N_JOINTS):
+        out[j] = v[0] * J[0, j] + v[1] * J[1, j] + v[2] * J[2, j]
+    return out
+
+
+@njit(cache=True)
+def _reduced(vj, vv, nproj, dq0, damping, v_floor):
+    """(17)/(18) given vj = vᵀJ and vv = vᵀv: z = rᵀ (vv − vj·dq0)/(r rᵀ + ε²), r = vj N."""
+    row = np.zeros(N_JOINTS)
+    for j in range(N_JOINTS):
+        s = 0.0
+        for i in range(N_JOINTS):
+            s += vj[i] * nproj[i, j]
+        row[j] = s
+    s = vv
+    rr = 0.0
+    for j in range(N_JOINTS):
+        s -= vj[j] * dq0[j]
+        rr += row[j] * row[j]
+    f = s / (rr + damping * damping * (vv + v_floor * v_floor))
+    return row * f
+
+
+@njit(cache=True)
+def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, xdot_o, l, p_cr, alpha, restore, ridx,
+         prm, lo, hi, vmax):
+    """One tick of the kinematic level and of the parallel system (see the controller).
+
+    Pd, Pr: rows = restoration points (joint point indices ``ridx``) then the EE, of θ_d
+    and θ_r. Returns (θ_d+, θ̇_d, θ_r+, e_x, ẋ_e, z_o, z_r, w, λ).
+    """
+    k_e, xdot_max, k_r, k_p = prm[0], prm[1], prm[2], prm[3]
+    w0, lam_max, damping, v_floor, band, gain = prm[4], prm[5], prm[6], prm[7], prm[8], prm[9]
+    nr = ridx.shape[0]
+    x_e = Pd[nr]
+    e_x = x_d - x_e
+    xdot_e = xdot_d + k_e * e_x
+    sp = math.sqrt(xdot_e[0] ** 2 + xdot_e[1] ** 2 + xdot_e[2] ** 2)
+    if sp > xdot_max:
+        xdot_e = xdot_e * (xdot_max / sp)
+    je = point_jac(J6d, x_e, N_JOINTS)
+    jp, nproj, w, lam = pinv3(je, w0, lam_max)
+    dq0 = _matvec7(jp, xdot_e) + _matvec7(nproj, _push(q, lo, hi, band, gain))
+
+    z_o = np.zeros(N_JOINTS)
+    vv_o = xdot_o[0] ** 2 + xdot_o[1] ** 2 + xdot_o[2] ** 2
+    if l >= 1 and vv_o > 0.0:
+        jo = point_jac(J6d, p_cr, l)
+        z_o = _reduced(_rowvec(xdot_o, jo), vv_o, nproj, dq0, damping, v_floor)
+
+    # parallel system (11), EE closed on the θ_d EE
+    xe_r = Pr[nr]
+    jpr, nprr, _, _ = pinv3(point_jac(J6r, xe_r, N_JOINTS), w0, lam_max)
+    dqr = _matvec7(jpr, xdot_e + k_p * (x_e - xe_r)) + _matvec7(nprr, _push(qr, lo, hi, band, gain))
+    dqr = _admissible(qr, dqr, lo, hi, vmax)
+    qr_new = np.minimum(np.maximum(qr + dt * dqr, lo), hi)
+
+    z_r = np.zeros(N_JOINTS)
+    if restore:
+        vj = np.zeros(N_JOINTS)
+        vv = 0.0
+        for r in range(nr):
+            v = k_r * (Pr[r] - Pd[r])  # (14)
+            vv += v[0] ** 2 + v[1] ** 2 + v[2] ** 2
+            vj += _rowvec(v, point_jac(J6d, Pd[r], ridx[r]))
+        if vv > 0.0:
+            z_r = _reduced(vj, vv, nproj, dq0, damping, v_floor)
+
+    z = alpha * z_o + (1.0 - alpha) * z_r
+    dq = _admissible(q, dq0 + _matvec7(nproj, z), lo, hi, vmax)
+    q_int = q + dt * dq
+    q_new = np.minimum(np.maximum(q_int, lo), hi)
+    for i in range(N_JOINTS):
+        if q_new[i] != q_int[i]:
+            dq[i] = (q_new[i] - q[i]) / dt
+    return q_new, dq, qr_new, e_x, xdot_e, z_o, z_r, w, lam

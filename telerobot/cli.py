@@ -18,6 +18,7 @@ COMMANDS = (
     "bench",
     "report",
     "router",
+    "master",
 )
 
 EXIT_USAGE = 2

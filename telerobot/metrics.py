@@ -56,6 +56,23 @@ def cycle_rms(t: np.ndarray, e: np.ndarray, period_s: float) -> list[float]:
     return out
 
 
+def transient(t: np.ndarray, e: np.ndarray, band: float = 0.05) -> tuple[float, float]:
+    """(overshoot [rad], settling time [s]) of the joint errors.
+
+    Overshoot is the peak of max_i |e_i(t)|; the settling time is when that norm enters
+    and stays within ``band`` x its peak (the 5 % settling time of Lemma 2's discussion).
+    """
+    if len(t) == 0:
+        return 0.0, 0.0
+    mag = np.max(np.abs(e), axis=1)
+    peak = float(mag.max())
+    if peak <= 0:
+        return 0.0, 0.0
+    outside = np.nonzero(mag > band * peak)[0]
+    settle = float(t[outside[-1] + 1] - t[0]) if outside[-1] + 1 < len(t) else float("inf")
+    return peak, settle
+
+
 def restore_time(t_state: np.ndarray, q: np.ndarray, q_p: np.ndarray, t_world: np.ndarray,
                  d_true: np.ndarray, d_o: float) -> float | None:
     """Seconds from the obstacle last leaving beyond d_o to the posture within tolerance of q_p."""
@@ -107,6 +124,7 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
             start = float((cfg.get("metrics") or {}).get("cycle_start_s", 0.0))
             sel = t >= t[0] + start
             m["cycle_rms_rad"] = cycle_rms(t[sel], e[sel], period)
+        m["overshoot_rad"], m["settling_time_s"] = transient(t, e)
         m["holds_in_state"] = int(np.count_nonzero(np.diff(st["holding"].astype(int)) == 1)) \
             + int(bool(st["holding"][0]))
         m["saturated_samples"] = int(np.count_nonzero(st["saturated"]))

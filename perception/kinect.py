@@ -262,6 +262,13 @@ class SyntheticKinect:
             d.mocap_quat[k + j] = q / np.linalg.norm(q)
         mujoco.mj_kinematics(self._model, d)
 
+    def obstacle_hits(self, obstacle_index: int) -> np.ndarray:
+        """(H, W) bool: pixels whose ray hit obstacle ``obstacle_index`` in the last
+        ``true_depth``/``render`` (ground truth for visibility statistics)."""
+        off = 0 if self.config.floor_z is None else 1
+        gid = off + len(self._layout[0]) + obstacle_index
+        return (self._geomid == gid).reshape(self.intrinsics.height, self.intrinsics.width)
+
     def true_distance(self, capsule_index: int, obstacle_index: int, distmax: float = 10.0) -> float:
         """Exact distance [m] between a capsule and an obstacle of the last posed scene
         (MuJoCo's convex-geometry distance; the ground truth tests compare against)."""

@@ -57,7 +57,7 @@ class Recorder:
         self.max_backlog = 0
         self._error: BaseException | None = None
         self._closed = False
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: a rejection event is tapped back in (unthreaded)
         self._threaded = threaded
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._max_queue = max_queue

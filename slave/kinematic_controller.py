@@ -98,7 +98,7 @@ class KinematicParams:
     k_p: float = 25.0  # [1/s] EE feedback of the parallel system onto the θ_d EE
     w0: float = 0.03  # [m³/rad³] manipulability below which J_e† is damped
     lambda_max: float = 0.05  # [m/rad] damping at manipulability 0
-    row_damping: float = 0.02  # [m/rad] relative damping of the reduced rows (17), (18)
+    row_damping: float = 0.01  # [m/rad] relative damping of the reduced rows (17), (18)
     row_velocity_floor: float = 0.002  # [m/s] reduced rows fade out below this |ẋ_o|, |ẋ_r|
     joint_margin: float = 0.02  # [rad] θ_d kept this far inside the URDF limits
     limit_band: float = 0.2  # [rad] strip inside the box where the null-space push acts

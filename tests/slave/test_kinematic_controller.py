@@ -1,0 +1,279 @@
+"""Kinematic level (slave.kinematic_controller): (4)-(21), Lemma 1, avoidance, restoration,
+joint limits. Kinematic integration only (θ = θ_d, as Lemma 1 assumes), dt = 1 ms, seeded.
+
+Tolerances are stated at each assertion.
+"""
+import numpy as np
+import pytest
+
+from common.config import from_dict
+from common.errors import ConfigError
+from common.kinematics import ArmKinematics
+from common.messages import ArmCollision
+from common.robot_model import JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE, RESTORATION_POINTS, VELOCITY_LIMITS
+from slave import kinematic_kernel as kk
+from slave.kinematic_controller import (KinematicController, KinematicInputError, KinematicParams,
+                                        bench_kinematic_tick_us, reduced_null_motion)
+
+DT = 1e-3  # [s]
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return ArmKinematics("right")
+
+
+def sphere_collision(kin, q, c, r):
+    """Closest point of the arm skeleton (segments between joint points) to a sphere of
+    centre c and radius r, as perception reports it (segment k -> links_above = k)."""
+    pts = kin.joint_points(q)
+    best = None
+    for k in range(1, 8):
+        a, ab = pts[k - 1], pts[k] - pts[k - 1]
+        p = a + np.clip((c - a) @ ab / (ab @ ab), 0.0, 1.0) * ab
+        dist = float(np.linalg.norm(c - p))
+        if best is None or dist < best[0]:
+            best = (dist, p, k)
+    dist, p, k = best
+    return ArmCollision(p_cr=p, p_co=c + r * (p - c) / dist, d=max(dist - r, 0.0), links_above=k, obstacle=True)
+
+
+def make(kin, **kw):
+    overrides = kw.pop("params", {})
+    return KinematicController(from_dict(KinematicParams, overrides, "controller.kinematic"), kin,
+                               NATURAL_POSTURE, **kw)
+
+
+# --- configuration -----------------------------------------------------------------
+def test_params_from_dict_and_validation():
+    p = from_dict(KinematicParams, {"k_e": 10, "d_c": 0.09}, "controller.kinematic")
+    assert p.k_e == 10.0 and p.d_c == 0.09 and p.d_o == 0.25
+    assert KinematicParams().k_e == 25.0 and KinematicParams().xdot_max == 1.0
+    with pytest.raises(ConfigError, match="d_r"):
+        from_dict(KinematicParams, {"d_r": 0.3}, "controller.kinematic")
+    with pytest.raises(ConfigError, match="d_c"):
+        from_dict(KinematicParams, {"d_c": 0.3}, "controller.kinematic")
+    with pytest.raises(ConfigError, match="controller.kinematic.gain"):
+        from_dict(KinematicParams, {"gain": 1.0}, "controller.kinematic")
+    with pytest.raises(ConfigError):
+        from_dict(KinematicParams, {"k_e": -1.0}, "controller.kinematic")
+
+
+# --- Jacobians ---------------------------------------------------------------------
+def _fd(f, q, h=1e-6):
+    cols = []
+    for j in range(7):
+        e = np.zeros(7)
+        e[j] = h
+        cols.append((f(q + e) - f(q - e)) / (2 * h))
+    return np.array(cols).T
+
+
+def test_jacobians_match_finite_differences(kin):
+    """The kernel's point Jacobians (from one Pinocchio snapshot) vs central FD of the
+    FK: EE, S1/E1/W1 and an arbitrary p_cr on each link; 1e-6."""
+    rng = np.random.default_rng(4)
+    snap = kk.FKSnapshot(kin, RESTORATION_POINTS)
+    for q in [NATURAL_POSTURE.copy()] + [rng.uniform(JOINT_LOWER, JOINT_UPPER) for _ in range(4)]:
+        snap.update(q)
+        pts = kin.joint_points(q)
+        assert np.abs(snap.P[:-1] - pts[list(RESTORATION_POINTS)]).max() < 1e-12
+        assert np.abs(snap.P[-1] - pts[7]).max() < 1e-12
+        je = kk.point_jac(snap.J6, snap.P[-1], 7)
+        assert np.abs(je - _fd(lambda x: kin.ee_position(x), q)).max() < 1e-6
+        assert np.abs(je - kin.ee_jacobian(q)).max() < 1e-12
+        for i in RESTORATION_POINTS:
+            jr = kk.point_jac(snap.J6, pts[i], i)
+            assert np.abs(jr - _fd(lambda x, i=i: kin.joint_points(x)[i], q)).max() < 1e-6
+        for link in range(7):  # J_o: a world point rigidly attached to the link after joint `link`
+            R0, t0 = kin.link_pose(q, link)
+            p = t0 + R0 @ rng.normal(scale=0.05, size=3)
+            local = R0.T @ (p - t0)
+
+            def moved(x, link=link, local=local):
+                R, t = kin.link_pose(x, link)
+                return R @ local + t
+
+            jo = kk.point_jac(snap.J6, p, link + 1)
+            assert np.abs(jo - _fd(moved, q)).max() < 1e-6
+            assert np.abs(jo - kin.point_jacobian(q, link, p)).max() < 1e-12
+            assert np.all(jo[:, link + 1:] == 0.0)
+
+
+# --- dimension reduction (10) with a rank-2 J_o --------------------------------------
+def test_rank2_collision_point_still_avoids_through_10(kin):
+    rng = np.random.default_rng(5)
+    q = NATURAL_POSTURE.copy()
+    pts = kin.joint_points(q)
+    p_cr = 0.5 * (pts[1] + pts[2])  # on segment S1-E0: moved by s0, s1 only, l = 2
+    u, sv, _ = np.linalg.svd(kin.point_jacobian(q, 1, p_cr))
+    # a generic direction, well out of the 2-D range of J_o: half along its left null vector
+    n = u[:, 2] + u[:, :2] @ rng.normal(size=2) / np.sqrt(2.0)
+    n /= np.linalg.norm(n)
+    d = 0.12  # < d_r: alpha = 1, full avoidance; < d_o - so |xdot_o| = gamma v_max
+    col = ArmCollision(p_cr=p_cr, p_co=p_cr - d * n, d=d, links_above=2, obstacle=True)
+    params = KinematicParams(v_max=0.05)  # slow enough that no joint-velocity scaling interferes
+    xdot_o = params.v_max * (params.d_o - d) / (params.d_o - params.d_c) * n
+
+    j_o = kin.point_jacobian(q, 1, p_cr)
+    assert np.linalg.matrix_rank(j_o, tol=1e-9) == 2
+    sol, *_ = np.linalg.lstsq(j_o, xdot_o, rcond=None)
+    assert np.linalg.norm(j_o @ sol - xdot_o) > 0.05 * np.linalg.norm(xdot_o)  # (7) has no solution
+
+    xdot_d = np.array([0.02, -0.01, 0.01])  # [m/s] the EE task runs at the same time
+    for fast in (True, False):
+        ctl = KinematicController(params, kin, q, restoration=False, fast=fast)
+        _, dq = ctl.step(DT, kin.ee_position(q), xdot_d, col)
+        assert ctl.alpha == 1.0
+        assert np.all(np.abs(dq) < 0.9 * VELOCITY_LIMITS)  # no scaling interfered
+        assert np.abs(kin.ee_jacobian(q) @ dq - xdot_d).max() < 1e-9  # EE task unaffected
+        v_cr = j_o @ dq
+        # (10): x_o'^T x_o = x_o'^T J_o dq up to the row damping (~5% here, p_cr being
+        # close to the shoulder): p_cr moves away along x_o
+        assert v_cr @ xdot_o > 0.9 * (xdot_o @ xdot_o)
+        free = KinematicController(params, kin, q, avoidance=False, restoration=False, fast=fast)
+        _, dq_free = free.step(DT, kin.ee_position(q), xdot_d, col)
+        assert (j_o @ dq_free) @ xdot_o < 0.5 * (xdot_o @ xdot_o)
+
+
+def test_reduced_null_motion_meets_scalar_constraint(kin):
+    rng = np.random.default_rng(6)
+    q = NATURAL_POSTURE.copy()
+    J = kin.ee_jacobian(q)
+    jp = np.linalg.pinv(J)
+    N = np.eye(7) - jp @ J
+    dq0 = jp @ rng.normal(scale=0.05, size=3)
+    for l in (2, 4, 7):
+        p = 0.5 * (kin.joint_points(q)[l - 1] + kin.joint_points(q)[l])  # mid-segment, not the EE
+        jo = kin.point_jacobian(q, l - 1, p)
+        v = rng.normal(scale=0.2, size=3)
+        z = reduced_null_motion(v, jo, N, dq0, 1e-6, 0.0)
+        assert v @ jo @ (dq0 + N @ z) == pytest.approx(v @ v, rel=1e-6)  # (15), undamped limit
+        assert np.abs(J @ N @ z).max() < 1e-9
+
+
+# --- Lemma 1 -----------------------------------------------------------------------
+@pytest.mark.parametrize("offset", [(0.08, 0.0, 0.0), (0.0, -0.06, 0.04), (-0.05, 0.05, -0.05)])
+def test_lemma1_held_target_reached(kin, offset):
+    ctl = make(kin)
+    target = ctl.x_e + np.array(offset)
+    errs = []
+    for _ in range(2000):  # 2 s
+        ctl.step(DT, target, None, None)
+        errs.append(np.linalg.norm(ctl.e_x))
+    errs = np.array(errs)
+    t_1mm = (np.argmax(errs < 1e-3) + 1) * DT
+    assert errs[-1] < 1e-6 and t_1mm < 2.0, f"reached 1 mm at {t_1mm:.3f} s"
+    assert np.all(np.diff(errs) <= 1e-12)  # V = e^T K e / 2 never increases (Lemma 1)
+    assert np.abs(ctl.theta_d - ctl.q_p).max() < 1e-9  # no obstacle: parallel system = arm
+
+
+def test_hold_without_command_and_last_target(kin):
+    ctl = make(kin)
+    x0 = ctl.x_e.copy()
+    for _ in range(100):
+        q, dq = ctl.step(DT, None, None, None)
+    assert np.abs(q - NATURAL_POSTURE).max() < 1e-12 and np.abs(dq).max() < 1e-12
+    target = x0 + np.array([0.0, 0.0, 0.05])
+    ctl.step(DT, target, None, None)
+    for _ in range(1000):
+        ctl.step(DT, None, None, None)  # keeps going to the last target
+    assert np.linalg.norm(ctl.x_e - target) < 1e-4 and np.allclose(ctl.x_d, target)
+
+
+def test_bad_input_rejected_state_untouched(kin):
+    ctl = make(kin)
+    ctl.step(DT, ctl.x_e + 0.01, None, None)
+    q = ctl.theta_d.copy()
+    bad = [(DT, [np.nan, 0, 0], None, None), (0.0, ctl.x_e, None, None), (DT, np.zeros(2), None, None),
+           (DT, ctl.x_e, [0, np.inf, 0], None),
+           (DT, ctl.x_e, None, ArmCollision(p_cr=np.array([np.nan, 0, 0]), d=0.1, links_above=2, obstacle=True))]
+    for args in bad:
+        with pytest.raises(KinematicInputError):
+            ctl.step(*args)
+    assert np.array_equal(ctl.theta_d, q)
+
+
+# --- avoidance and restoration -------------------------------------------------------
+def _obstacle_run(kin, avoidance, restoration=True, leave_s=3.0, total_s=8.0, fast=True):
+    """EE held; a 5 cm sphere comes from 0.45 m to 0.16 m beside the elbow (E1) in 1 s,
+    stays until leave_s, then goes back out in 0.5 s."""
+    ctl = make(kin, avoidance=avoidance, restoration=restoration, fast=fast)
+    x0 = ctl.x_e.copy()
+    e1 = kin.joint_points(NATURAL_POSTURE)[3]
+    far, near = e1 + np.array([0.0, -0.45, 0.0]), e1 + np.array([0.0, -0.16, 0.0])
+    log = []
+    for k in range(int(round(total_s / DT))):
+        t = k * DT
+        if t < 1.0:
+            c = far + (near - far) * t
+        elif t < leave_s:
+            c = near
+        else:
+            c = near + (far - near) * min((t - leave_s) / 0.5, 1.0)
+        col = sphere_collision(kin, ctl.theta_d, c, 0.05)
+        q, _ = ctl.step(DT, x0, np.zeros(3), col)
+        elbow_d = np.linalg.norm(kin.joint_points(q)[3] - c) - 0.05
+        log.append((t, col.d, np.linalg.norm(ctl.x_e - x0), np.abs(q - ctl.q_p).max(), ctl.alpha, elbow_d))
+    return np.array(log)
+
+
+def test_obstacle_near_elbow_is_avoided_with_ee_held(kin):
+    on = _obstacle_run(kin, avoidance=True, total_s=3.0)
+    off = _obstacle_run(kin, avoidance=False, total_s=3.0)
+    hold = (on[:, 0] >= 1.5) & (on[:, 0] < 3.0)
+    assert off[hold, 1].min() < 0.115  # without avoidance the sphere gets to 0.11 m
+    assert on[:, 1].min() > 0.14  # with it the arm never lets it closer than 0.14 m (d_c = 0.10)
+    assert on[hold, 5].min() > off[hold, 5].max() + 0.05  # the elbow itself moved away (> 5 cm)
+    assert on[:, 2].max() < 1e-2  # EE error < 1 cm throughout (in fact ~1e-5 m)
+    assert on[:, 4].max() > 0.5  # alpha engaged
+
+
+def test_restoration_after_obstacle_leaves(kin):
+    log = _obstacle_run(kin, avoidance=True, restoration=True, leave_s=3.0, total_s=9.0)
+    t, gap, ee = log[:, 0], log[:, 3], log[:, 2]
+    assert gap[(t > 2.5) & (t < 3.0)].min() > 0.15  # the posture really deviated
+    gone = np.argmax((t > 3.0) & (log[:, 1] > KinematicParams().d_o))  # first tick with d > d_o
+    back = gone + np.argmax(gap[gone:] < 0.05)
+    assert gap[back] < 0.05 and (back - gone) * DT < 5.0, f"restored in {(back - gone) * DT:.2f} s"
+    assert gap[-1] < 0.01
+    assert ee.max() < 5e-3  # the EE stays put while the posture changes twice
+    # without restoration the deviation stays
+    stay = _obstacle_run(kin, avoidance=True, restoration=False, leave_s=3.0, total_s=6.0)
+    assert stay[-1, 3] > 0.15
+
+
+def test_fast_kernel_matches_reference(kin):
+    a = _obstacle_run(kin, avoidance=True, leave_s=1.5, total_s=2.5, fast=True)
+    b = _obstacle_run(ArmKinematics("right"), avoidance=True, leave_s=1.5, total_s=2.5, fast=False)
+    assert np.abs(a - b).max() < 1e-9
+
+
+# --- joint limits --------------------------------------------------------------------
+def test_joint_limits_never_violated_random_targets(kin):
+    """20 s of random targets (some unreachable) every 0.4 s, random obstacles, starting
+    with e1 close to its lower limit: θ_d stays inside the box, θ̇_d inside 0.9 x limits."""
+    rng = np.random.default_rng(7)
+    q0 = NATURAL_POSTURE.copy()
+    q0[3] = 0.05  # e1 lower limit -0.05
+    ctl = KinematicController(KinematicParams(), kin, q0)
+    lo, hi = JOINT_LOWER + 0.02 - 1e-12, JOINT_UPPER - 0.02 + 1e-12
+    vcap = 0.9 * VELOCITY_LIMITS + 1e-9
+    target, c = ctl.x_e.copy(), None
+    worst = 0.0
+    for k in range(20000):
+        if k % 400 == 0:
+            target = rng.uniform([0.2, -1.1, -0.5], [1.2, 0.4, 0.9])
+            c = rng.uniform([0.2, -0.9, -0.2], [0.9, 0.0, 0.8]) if rng.random() < 0.5 else None
+        col = sphere_collision(kin, ctl.theta_d, c, 0.05) if c is not None else None
+        q, dq = ctl.step(DT, target, None, col)
+        assert np.all(q >= lo) and np.all(q <= hi), f"limit at tick {k}: {q}"
+        assert np.all(np.abs(dq) <= vcap), f"velocity at tick {k}: {dq}"
+        assert np.all(np.isfinite(ctl.q_p)) and np.all(ctl.q_p >= lo) and np.all(ctl.q_p <= hi)
+        worst = max(worst, float(np.min(np.minimum(q - JOINT_LOWER, JOINT_UPPER - q))))
+    assert np.all(np.isfinite(q))
+
+
+# --- speed ---------------------------------------------------------------------------
+def test_kinematic_tick_under_100us():
+    assert bench_kinematic_tick_us(repeats=1500, warmup=200) < 100.0

@@ -200,3 +200,90 @@ def format_counts(counts: dict) -> str:
         lines.append(f"  {counts['dropped']} payloads dropped (recorder queue full)")
     return "\n".join(lines)
 
+
+
+# ----------------------------------------------------------------------------- benchmark
+def bench_record(n_messages: int = 50_000, *, timeout_s: float = 120.0) -> dict:
+    """Sustained recording throughput over a real Zenoh loopback link.
+
+    A publisher subprocess sends ``n_messages`` pre-encoded ``slave/state`` messages as
+    fast as it can to this process's recorder; throughput is what the recorder wrote
+    (validated, with zero seq gaps expected) divided by the time from the first receive
+    to the last write. Uses a private port and robot name: nothing else is disturbed.
+    """
+    import os
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+
+    from common.netconfig import NetConfig
+    from common.zenoh_bus import ZenohBus
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    robot = f"bench{os.getpid()}"
+    ep = f"tcp/127.0.0.1:{port}"
+    first: list[int] = []
+    with tempfile.TemporaryDirectory() as tmp, \
+            ZenohBus.open(NetConfig(mode="peer", robot=robot, listen=(ep,), connect=())) as bus:
+        rec = Recorder(bus, os.path.join(tmp, "bench.mcap"), {"scenario": "bench"}, publish_events=False)
+        bus.tap(lambda *_: first or first.append(time.monotonic_ns()), "slave/state")
+        proc = subprocess.Popen([sys.executable, "-m", "common.recorder", "--bench-publish", ep, robot,
+                                 str(n_messages)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + timeout_s
+            while rec.writer.tracker.counts["slave/state"] < n_messages and time.monotonic() < deadline:
+                if proc.poll() is not None and proc.returncode != 0:
+                    raise RecordingError(f"bench publisher failed: {proc.stderr.read()[-500:]}")
+                time.sleep(0.01)
+            end = time.monotonic_ns()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+        counts = rec.close()
+    got = counts["messages"].get("slave/state", 0)
+    wall = (end - first[0]) / 1e9 if first else float("nan")
+    return {"messages": got, "sent": n_messages, "seq_gaps": counts["seq_gaps"].get("slave/state", 0),
+            "wall_s": wall, "msgs_per_s": got / wall if first and wall > 0 else 0.0,
+            "max_backlog": rec.max_backlog}
+
+
+def bench_record_msgs_per_s(n_messages: int = 50_000) -> float:
+    """`telerobot bench` figure: sustained messages/s through Zenoh into the recorder."""
+    return float(bench_record(n_messages)["msgs_per_s"])
+
+
+def _bench_publish(endpoint: str, robot: str, n: int) -> int:
+    import msgpack
+    import numpy as np
+
+    from common.messages import SlaveState
+    from common.netconfig import NetConfig
+    from common.zenoh_bus import ZenohBus
+
+    d = SlaveState(q=np.linspace(-1, 1, 7), t=1.0).to_dict()
+    with ZenohBus.open(NetConfig(mode="peer", robot=robot, connect=(endpoint,),
+                                 listen=("tcp/127.0.0.1:0",))) as bus:
+        pub = bus._publisher_for("slave/state")
+        deadline = time.monotonic() + 20
+        while not pub.matching_status.matching:
+            if time.monotonic() > deadline:
+                return 1
+            time.sleep(0.01)
+        time.sleep(0.1)
+        for i in range(1, n + 1):
+            d["seq"] = i
+            d["stamp_ns"] = time.time_ns()
+            pub.put(msgpack.packb(d, use_bin_type=True))
+        time.sleep(0.5)  # let the last messages leave before the session closes
+    return 0
+
+
+if __name__ == "__main__":  # the benchmark's publisher process
+    import sys
+    if len(sys.argv) == 5 and sys.argv[1] == "--bench-publish":
+        sys.exit(_bench_publish(sys.argv[2], sys.argv[3], int(sys.argv[4])))
+    sys.exit("usage: python -m common.recorder --bench-publish ENDPOINT ROBOT N")

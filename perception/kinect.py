@@ -73,9 +73,9 @@ class KinectConfig:
     seed: int = 0  # noise RNG seed
     # Kinect pose in the robot base frame: in front of Baxter, ~2 m from the right arm's
     # workspace, slightly above it, looking at it.
-    position: tuple = (2.3, -0.7, 0.8)  # [m]
-    look_at: tuple = (0.55, -0.3, 0.25)  # [m]
-    up: tuple = (0.0, 0.0, 1.0)  # world up hint
+    position: tuple[float, float, float] = (2.3, -0.7, 0.8)  # [m]
+    look_at: tuple[float, float, float] = (0.55, -0.3, 0.25)  # [m]
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)  # world up hint
     floor_z: float | None = -0.924  # [m] floor height in the robot frame (robot_model.FLOOR_Z),
     # None = no floor
 

@@ -33,8 +33,8 @@ class SelfIdConfig:
     margin: float = 0.025  # [m] beyond the capsule radius still counted as robot
     floor_z: float | None = -0.924  # [m] floor height, None = no floor removal
     floor_margin: float = 0.05  # [m] points below floor_z + this are floor
-    workspace_min: tuple = (-0.5, -1.5, -0.924)  # [m] obstacle workspace box, lower corner
-    workspace_max: tuple = (1.8, 1.5, 1.5)  # [m] upper corner
+    workspace_min: tuple[float, float, float] = (-0.5, -1.5, -0.924)  # [m] obstacle workspace box, lower corner
+    workspace_max: tuple[float, float, float] = (1.8, 1.5, 1.5)  # [m] upper corner
     min_obstacle_points: int = 6  # [points] for a superpixel to count as obstacle
 
     def __post_init__(self) -> None:

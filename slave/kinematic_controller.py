@@ -37,6 +37,10 @@ Choices (the paper leaves them open):
 * avoidance off: z_o = 0 and α = 0 (restoration is not weakened near an obstacle nobody
   avoids). restoration off: z_r = 0.
 * x_d None (no command yet, or a hold): the last target is held, ẋ_d = 0.
+* Speed: ``fast=True`` (default) runs the tick as one numba kernel on a private Pinocchio
+  snapshot per posture (``slave.kinematic_kernel``, ~35 µs); ``fast=False`` is the
+  readable numpy path through ``ArmKinematics.point_jacobian`` and ``slave.pinv``
+  (~150 µs). Tests check they agree to 1e-9.
 * Joint limits: the URDF box shrunk by ``joint_margin``; a null-space push inside a
   ``limit_band`` strip; velocities of joints pinned on the box and moving outwards are
   zeroed, then θ̇_d is scaled uniformly to ``velocity_fraction`` × the URDF velocity
@@ -239,7 +243,11 @@ class KinematicController:
 
     # -- tick -------------------------------------------------------------------------
     def _check(self, dt, x_d, xdot_d, collision):
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        try:
+            ok = math.isfinite(float(dt)) and float(dt) > 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
             raise KinematicInputError(f"dt must be a finite number > 0 [s], got {dt!r}")
         if collision is not None and collision.obstacle:
             _vec(collision.p_cr, 3, "collision.p_cr")

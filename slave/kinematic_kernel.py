@@ -4,7 +4,7 @@ call, fed by one Pinocchio ``computeJointJacobians`` per posture.
 Same mathematics as the readable numpy path of ``KinematicController(fast=False)`` (which
 goes through ``ArmKinematics.point_jacobian`` and ``slave.pinv``); the tests check the two
 agree. It exists because at 3×7 sizes every numpy call costs ~1 µs of dispatch, and a
-tick needs ~100 of them: the numpy path takes ~150 µs here, this one ~20-30 µs.
+tick needs ~100 of them: the numpy path takes ~150 µs here, this one ~35 µs (both with FK + Jacobians).
 
 Jacobians: Pinocchio's world spatial Jacobian J6 (rows 0..2 the linear velocity of the
 point at the world origin, 3..5 the angular velocity) gives the velocity of any world

@@ -260,7 +260,7 @@ def test_joint_limits_never_violated_random_targets(kin):
     lo, hi = JOINT_LOWER + 0.02 - 1e-12, JOINT_UPPER - 0.02 + 1e-12
     vcap = 0.9 * VELOCITY_LIMITS + 1e-9
     target, c = ctl.x_e.copy(), None
-    worst = 0.0
+    worst = np.inf  # [rad] closest approach of any joint to its URDF limit
     for k in range(20000):
         if k % 400 == 0:
             target = rng.uniform([0.2, -1.1, -0.5], [1.2, 0.4, 0.9])
@@ -270,8 +270,8 @@ def test_joint_limits_never_violated_random_targets(kin):
         assert np.all(q >= lo) and np.all(q <= hi), f"limit at tick {k}: {q}"
         assert np.all(np.abs(dq) <= vcap), f"velocity at tick {k}: {dq}"
         assert np.all(np.isfinite(ctl.q_p)) and np.all(ctl.q_p >= lo) and np.all(ctl.q_p <= hi)
-        worst = max(worst, float(np.min(np.minimum(q - JOINT_LOWER, JOINT_UPPER - q))))
-    assert np.all(np.isfinite(q))
+        worst = min(worst, float(np.min(np.minimum(q - JOINT_LOWER, JOINT_UPPER - q))))
+    assert worst < 0.03  # the run did drive some joint onto the box (w1, here), so this tested something
 
 
 # --- speed ---------------------------------------------------------------------------

@@ -88,12 +88,16 @@ class DynamicParams:
     k_eta: float | tuple = 0.1  # [N m rad] barrier weight; the paper's (36) is 1 (see module doc)
     # Gamma_b = Q_b^-1 of (46), scalar per block. Units: [N m/rad] over the squared unit
     # of the block's multiplier (v_dot_d [rad/s^2] for M, v_d [rad/s] for C, none for G, f).
-    gamma_M: float = 0.5
-    gamma_C: float = 1.0
-    gamma_G: float = 20.0
-    gamma_f: float = 5.0
-    # sigma-modification of (46); leak rate Gamma_b sigma_b [1/s] = 0.01 by default, i.e.
-    # an unexcited weight forgets with a 100 s time constant.
+    # Tuned on the MuJoCo Baxter (experiment A): the gravity network carries the payload,
+    # so it learns fast; M, C and f see products with v_d, v_dot_d whose excitation is
+    # large and noisy, and at gains near G's they wound up (T_NN grew cycle by cycle to
+    # +-100 N m against 15 N m wrists). Small gains let them add the dynamic part safely.
+    gamma_M: float = 0.05
+    gamma_C: float = 0.1
+    gamma_G: float = 60.0
+    gamma_f: float = 0.5
+    # sigma-modification of (46); leak rate Gamma_b sigma_b [1/s]: 1e-3 for M, C, f
+    # (an unexcited weight forgets in ~17 min) and 0.03 for G (~33 s).
     sigma_M: float = 0.02
     sigma_C: float = 0.01
     sigma_G: float = 0.0005

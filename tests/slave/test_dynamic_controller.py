@@ -71,8 +71,13 @@ def test_constant_unknown_torque_is_learnt():
     assert (np.abs(e_nn[last]).max(axis=0) < 0.1 * np.abs(e_pd[last]).max(axis=0)).all()
 
 
+# learning gains for this decoupled test plant (the defaults are tuned on the MuJoCo arm,
+# whose M, C, f excitation is much larger)
+PLANT_GAINS = dict(gamma_M=0.5, gamma_C=1.0, gamma_G=20.0, gamma_f=5.0)
+
+
 def test_error_falls_cycle_by_cycle_on_periodic_reference():
-    _, e, _, c = simulate(DynamicParams(), 5 * PERIOD, periodic, payload)
+    _, e, _, c = simulate(DynamicParams(**PLANT_GAINS), 5 * PERIOD, periodic, payload)
     _, e_pd, _, _ = simulate(DynamicParams(neural=False), 5 * PERIOD, periodic, payload)
     r, r_pd = cycle_rms(e), cycle_rms(e_pd)
     assert (np.diff(r) < 0).all(), r  # strictly falling, cycle by cycle

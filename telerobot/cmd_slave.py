@@ -1,0 +1,122 @@
+"""`telerobot slave`: the slave (simulated Baxter + the paper's controller) as its own
+real-time process over Zenoh; also the shared plumbing of the node process commands.
+
+The scenario gives the node its configuration and its ``[delay]`` table; the delays of
+the topics this process subscribes to are applied here, on reception
+(:class:`common.delay.DelayedBus`), so each topic is delayed exactly once.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from pathlib import Path
+
+from common.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+SLAVE_DESCRIPTION = """\
+Run the slave node as a real-time process: MuJoCo Baxter at slave.rate_hz (1 kHz), the
+two-level controller, the watchdogs (no master/command for slave.command_timeout_s, or
+no perception/collision for slave.perception_timeout_s: hold the last target, publish a
+slave/event "hold"; "resume" when fresh again). Publishes slave/state, world/state,
+slave/learning (and perception/collision with perception.source = "truth").
+
+Injected delay: the scenario's [delay] table (delay."master/command" = {ms=50,
+jitter_ms=5, loss=0.01}) and --delay flags delay/drop what this process receives.
+Stops on Ctrl-C/SIGTERM or after --duration; --metrics FILE writes the run's figures.
+
+Example (two machines, peers):  telerobot slave --scenario collision_avoidance \\
+    --listen tcp/0.0.0.0:7447       and on the other machine:
+  telerobot master --input ellipse --connect tcp/<slave-host>:7447
+"""
+
+
+def add_node_arguments(p: argparse.ArgumentParser, default_scenario: str = "idle") -> None:
+    """Flags shared by `telerobot slave` and `telerobot perception`."""
+    from common import scenario as scenarios
+    from common.netconfig import add_connection_args
+
+    g = p.add_argument_group("scenario")
+    g.add_argument("--scenario", metavar="NAME", default=default_scenario,
+                   help=f"built-in name or .toml path (default {default_scenario}); built-ins: "
+                        + ", ".join(scenarios.builtin_names()))
+    g.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                   help="override a scenario key, e.g. --set perception.source=truth (repeatable)")
+    g.add_argument("--delay", metavar="TOPIC=MS[,JITTER_MS[,LOSS]]", action="append", default=[],
+                   help="inject delay/jitter/loss on a received topic, e.g. master/command=50,5,0.01 "
+                        "(overrides the scenario's [delay] for that topic; repeatable)")
+    r = p.add_argument_group("run")
+    r.add_argument("--duration", metavar="S", type=float, default=None,
+                   help="stop after S seconds of wall time (default: until Ctrl-C/SIGTERM)")
+    r.add_argument("--metrics", metavar="FILE", default=None, help="write the host metrics JSON here at exit")
+    r.add_argument("--heartbeat-hz", type=float, default=2.0, help="heartbeat rate [Hz] (default 2)")
+    add_connection_args(p)
+
+
+def load_scenario(args):
+    from common import scenario as scenarios
+
+    return scenarios.load(args.scenario, args.overrides)
+
+
+def serve_node(node, args, scenario, *, name: str) -> int:
+    """Host ``node`` on Zenoh (with the injected delays) until stopped; print a summary."""
+    from common import delay
+    from common.netconfig import NetConfig
+    from common.realtime import RealtimeHost
+    from common.zenoh_bus import open_bus
+
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
+    links = delay.links_from(scenario.section("delay"), args.delay)
+    wanted = {s.topic for s in node.subscriptions()}
+    links = {t: s for t, s in links.items() if t in wanted}  # others are delayed by their own receivers
+    net = NetConfig.from_args(args)
+    robot = str(scenario.tree.get("robot", "baxter"))
+    if net.robot == "baxter" and robot != "baxter":  # --robot not given: the scenario's robot
+        net = dataclasses.replace(net, robot=robot)
+    bus = delay.wrap(open_bus(net), links, seed=scenario.seed)
+    host = RealtimeHost(node, bus, duration_s=args.duration, heartbeat_hz=args.heartbeat_hz)
+    print(f"telerobot {name}: scenario {scenario.name} at {node.rate_hz:g} Hz ({net.describe()})"
+          + (f", delay {', '.join(f'{t}={s.ms:g}ms' for t, s in links.items())}" if links else "")
+          + "; Ctrl-C to stop", file=sys.stderr, flush=True)
+    metrics = host.run()
+    metrics["scenario"] = scenario.name
+    if isinstance(bus, delay.DelayedBus):
+        metrics["injected_delay"] = bus.stats()
+    if args.metrics:
+        path = Path(args.metrics)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(metrics, indent=2, default=str))
+    nm = metrics.get("node_metrics", {})
+    print(f"telerobot {name}: stopped ({metrics['stop_reason']}) after {metrics['ticks']} ticks, "
+          f"{metrics['achieved_hz']:.1f} Hz, {metrics['overruns']} overruns"
+          + (f", holds {nm['holds']}" if "holds" in nm else ""), file=sys.stderr, flush=True)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("slave", help="the slave process: simulated Baxter + controller over Zenoh",
+                              description=SLAVE_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_node_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from slave.node import SlaveNode
+
+    sc = load_scenario(args)
+    return serve_node(SlaveNode.from_scenario(sc), args, sc, name="slave")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from telerobot.cmd_record import standalone_main
+    return standalone_main(register, "slave", argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

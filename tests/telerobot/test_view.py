@@ -1,0 +1,288 @@
+"""`telerobot view` as a real process: under Xvfb against a live Zenoh publisher.
+
+The publisher is an in-test ZenohBus on an explicit loopback port (multicast off) with a
+robot name of its own, publishing WorldState, SlaveState, MasterCommand and
+CollisionInfo at 50 Hz from a pose the test changes. Screenshots are grabbed from the
+virtual display (Pillow's XCB grab) and compared with an offscreen render of the same
+scene from the same camera: the arm must be drawn where that render puts it, and the
+picture must change when the joint angles change. Every wait is on a condition.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.messages import ArmCollision, CollisionInfo, MasterCommand, Obstacle, SlaveState, WorldState
+from common.netconfig import NetConfig
+from common.robot_model import LEFT_NATURAL_POSTURE, NATURAL_POSTURE
+
+PY = sys.executable
+Q_A = np.array(NATURAL_POSTURE)
+Q_B = Q_A + np.array([0.9, 0.5, 0.0, -1.2, 0.0, 0.0, 0.0])  # swing out and stretch: a different silhouette
+X_D = np.array([0.75, -0.55, 0.1])
+BALL = Obstacle(name="ball", shape="sphere", size=np.array([0.08, 0.0, 0.0]), pos=np.array([0.85, -0.05, 0.25]))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(cond, timeout: float, what: str, poll: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = cond()
+        if v is not None and v is not False:
+            return v
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def red_mask(img: np.ndarray) -> np.ndarray:
+    """Baxter-red pixels (the robot): R well above G and B (floor/sky are grey, the ball yellow)."""
+    f = img[..., :3].astype(float)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    return (r > 40) & (r > 1.8 * g) & (r > 1.8 * b)
+
+
+def green_mask(img: np.ndarray) -> np.ndarray:
+    f = img[..., :3].astype(float)
+    return (f[..., 1] > 80) & (f[..., 1] > 1.6 * f[..., 0]) & (f[..., 1] > 1.6 * f[..., 2])
+
+
+def yellow_mask(img: np.ndarray) -> np.ndarray:
+    f = img[..., :3].astype(float)
+    return (f[..., 0] > 80) & (f[..., 1] > 0.45 * f[..., 0]) & (f[..., 1] < 0.95 * f[..., 0]) & \
+        (f[..., 2] < 0.45 * f[..., 0])
+
+
+# ============================================================================ fixtures
+@pytest.fixture(scope="module")
+def xvfb():
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb, or ./install.sh): no virtual display for the view")
+    from PIL import features
+    if not features.check("xcb"):
+        pytest.skip("this Pillow has no XCB support: cannot grab the virtual display")
+    n = next(i for i in range(97, 200) if not os.path.exists(f"/tmp/.X11-unix/X{i}") and
+             not os.path.exists(f"/tmp/.X{i}-lock"))
+    # -wr: a white root window, so the viewer's window is the non-white part of the screen
+    proc = subprocess.Popen([exe, f":{n}", "-screen", "0", "800x600x24", "-nolisten", "tcp", "-wr"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        wait_for(lambda: os.path.exists(f"/tmp/.X11-unix/X{n}") or proc.poll() is not None, 10, "Xvfb socket")
+        if proc.poll() is not None:
+            pytest.skip(f"Xvfb did not start: {proc.stderr.read().decode()[-300:]}")
+        yield f":{n}"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class Publisher:
+    """World/slave/master/perception messages at 50 Hz from ``self.q`` (thread)."""
+
+    def __init__(self, port: int, robot: str) -> None:
+        from common.zenoh_bus import ZenohBus
+        self.port, self.robot = port, robot
+        self.bus = ZenohBus.open(NetConfig(mode="peer", listen=(f"tcp/127.0.0.1:{port}",), connect=(), robot=robot))
+        self.pubs = {t: self.bus.publisher(t) for t in ("world/state", "slave/state", "master/command",
+                                                         "perception/collision")}
+        self.q = Q_A.copy()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def _loop(self) -> None:
+        t = 0.0
+        while not self.stop.is_set():
+            q = self.q.copy()
+            self.pubs["world/state"].publish(WorldState(t=t, q_right=q, q_left=LEFT_NATURAL_POSTURE.copy(),
+                                                        obstacles=(BALL,)))
+            self.pubs["slave/state"].publish(SlaveState(t=t, q=q, x_e=X_D + 0.01, x_d=X_D, d=0.3, alpha=0.2))
+            self.pubs["master/command"].publish(MasterCommand(x_d=X_D))
+            self.pubs["perception/collision"].publish(CollisionInfo(arms={
+                "right": ArmCollision(p_cr=np.array([0.7, -0.25, 0.2]), p_co=BALL.pos, d=0.3, obstacle=True),
+                "left": ArmCollision()}))
+            t += 0.02
+            self.stop.wait(0.02)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.bus.close()
+
+
+@pytest.fixture
+def publisher():
+    pub = Publisher(free_port(), f"viewtest{os.getpid()}")
+    yield pub
+    pub.close()
+
+
+def view_cmd(pub: Publisher, *extra: str) -> list[str]:
+    return [PY, "-m", "telerobot.cmd_view", "--mode", "peer", "--listen", "tcp/127.0.0.1:0",
+            "--connect", f"tcp/127.0.0.1:{pub.port}", "--robot", pub.robot, *extra]
+
+
+def start(cmd: list[str], env: dict) -> subprocess.Popen:
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop_proc(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(10)
+
+
+def grab(display: str) -> np.ndarray:
+    from PIL import ImageGrab
+    return np.asarray(ImageGrab.grab(xdisplay=display).convert("RGB"))
+
+
+def window_box(img: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1) of the non-white part of the screen: the viewer's window."""
+    dark = np.any(img < 250, axis=2)
+    if dark.sum() < 1000:
+        return None
+    ys, xs = np.nonzero(dark)
+    return xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+
+
+def predicted_red(q: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Red mask of an offscreen render of the published scene, same camera as the window."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from telerobot.render import FrameRenderer
+    from telerobot.scene_pose import SceneState
+    st = SceneState()
+    st.set("world/state", WorldState(q_right=q, q_left=LEFT_NATURAL_POSTURE.copy(), obstacles=(BALL,)))
+    st.set("slave/state", SlaveState(q=q, x_d=X_D, x_e=X_D))
+    st.set("master/command", MasterCommand(x_d=X_D))
+    with FrameRenderer(width, height, camera="oblique") as fr:
+        return red_mask(fr.render(st))
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum()) / max(1, float((a | b).sum()))
+
+
+def env_with(**kw) -> dict:
+    env = dict(os.environ)
+    env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
+    env.update(kw)
+    return env
+
+
+# ============================================================================ tests
+def test_view_draws_the_arm_where_it_is_and_follows_the_joints(xvfb, publisher):
+    proc = start(view_cmd(publisher), env_with(DISPLAY=xvfb))
+    try:
+        def robot_shown():
+            if proc.poll() is not None:
+                raise AssertionError(f"view exited {proc.returncode}: {proc.stderr.read()[-2000:]}")
+            img = grab(xvfb)
+            box = window_box(img)
+            if box is None:
+                return None
+            win = img[box[1]:box[3], box[0]:box[2]]
+            return (box, win) if red_mask(win).sum() > 500 and green_mask(win).sum() > 20 else None
+        box, win_a = wait_for(robot_shown, 30, "the robot and x_d in the window")
+        w, h = box[2] - box[0], box[3] - box[1]
+        assert w >= 200 and h >= 150, f"window {w}x{h}"
+        # where: the window's red pixels match an offscreen render of the same scene and camera
+        pred_a = predicted_red(Q_A, w, h)
+        assert iou(red_mask(win_a), pred_a) > 0.6, f"arm not where expected: IoU {iou(red_mask(win_a), pred_a):.2f}"
+        assert yellow_mask(win_a).sum() > 50, "the obstacle is not drawn"
+        # the collision line and points (magenta) are drawn
+        f = win_a.astype(float)
+        assert ((f[..., 0] > 120) & (f[..., 2] > 120) & (f[..., 1] < 0.6 * f[..., 0])).sum() > 10, "no p_cr-p_co line"
+
+        publisher.q = Q_B.copy()
+        pred_b = predicted_red(Q_B, w, h)
+        assert iou(pred_a, pred_b) < 0.8, "test poses too similar"
+
+        def moved():
+            win = grab(xvfb)[box[1]:box[3], box[0]:box[2]]
+            return win if iou(red_mask(win), pred_b) > 0.6 else None
+        win_b = wait_for(moved, 20, "the window to show the new joint angles")
+        assert np.abs(win_b.astype(int) - win_a.astype(int)).sum(axis=2).astype(bool).sum() > 2000
+
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(10)
+        assert rc == 0, proc.stderr.read()[-2000:]
+        assert time.monotonic() - t0 < 10
+        err = proc.stderr.read()
+        assert "fps" in err and "Traceback" not in err
+    finally:
+        stop_proc(proc)
+
+
+def test_view_without_display_exits_2_and_points_to_render():
+    r = subprocess.run([PY, "-m", "telerobot.cmd_view"], env=env_with(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "no display" in r.stderr and "telerobot render" in r.stderr and "--headless --snapshot" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_view_with_a_dead_display_exits_2(tmp_path):
+    r = subprocess.run([PY, "-m", "telerobot.cmd_view"], env=env_with(DISPLAY=":1999"), capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "no display" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_headless_snapshot_of_the_live_view(publisher, tmp_path):
+    png = tmp_path / "view.png"
+    r = subprocess.run(view_cmd(publisher, "--headless", "--snapshot", str(png), "--width", "400", "--height", "300",
+                                "--wait", "30"),
+                       env=env_with(MUJOCO_GL="egl"), capture_output=True, text=True, timeout=80)
+    assert r.returncode == 0, r.stderr[-2000:]
+    from PIL import Image
+    img = np.asarray(Image.open(png).convert("RGB"))
+    assert img.shape == (300, 400, 3)
+    assert iou(red_mask(img), predicted_red(Q_A, 400, 300)) > 0.6
+    assert green_mask(img).sum() > 10
+
+
+def test_headless_without_publisher_fails_clearly(tmp_path):
+    port = free_port()
+    r = subprocess.run([PY, "-m", "telerobot.cmd_view", "--headless", "--snapshot", str(tmp_path / "v.png"),
+                        "--wait", "1", "--mode", "peer", "--listen", "tcp/127.0.0.1:0",
+                        "--connect", f"tcp/127.0.0.1:{port}", "--robot", f"nobody{os.getpid()}"],
+                       env=env_with(MUJOCO_GL="egl"), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert "no world/state or slave/state" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_scene_state_overlay_and_markers():
+    from telerobot.scene_pose import SceneState
+    st = SceneState()
+    assert not st.has_robot and st.markers().x_d is None
+    st.set("slave/state", SlaveState(q=Q_A, x_e=np.array([0.5, 0, 0]), x_d=np.array([0.5, 0.003, 0.004]),
+                                     holding=True, d=0.25, alpha=0.5, stamp_ns=1_000_000_000))
+    s = st.status(now_ns=1_020_000_000)
+    assert s["ee_error"] == pytest.approx(0.005, abs=1e-12)  # [m]
+    assert s["latency"] == pytest.approx(0.020, abs=1e-12)  # [s]
+    assert s["holds"] == 1 and s["holding"]
+    labels, values = st.overlay(1_020_000_000)
+    assert "5.0 mm" in values and "20.0 ms" in values and "HOLDING" in values and "250 mm" in values
+    with pytest.raises(Exception, match="not viewed"):
+        st.set("slave/learning", None)

@@ -111,6 +111,8 @@ class NetConfig:
     robot: str = "baxter"  # key prefix telerobot/<robot>/
     multicast: bool = False  # multicast scouting; off so a default robot is invisible on a LAN
     extra: dict = field(default_factory=dict)  # more "key/path": value pairs for insert_json5 (tests)
+    secure: str | None = None  # --secure DIR: mTLS with DIR's certificates + access control (common.security)
+    role: str | None = None  # certificate role for --secure (master, perception, slave, recorder, view, router)
 
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in MODES:
@@ -127,9 +129,10 @@ class NetConfig:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "NetConfig":
+        secure, role = security_from_args(args)
         return cls(mode=getattr(args, "mode", None), connect=tuple(getattr(args, "connect", None) or ()) or None,
                    listen=tuple(getattr(args, "listen", None) or ()) or None, config_file=getattr(args, "config", None),
-                   robot=getattr(args, "robot", "baxter") or "baxter")
+                   robot=getattr(args, "robot", "baxter") or "baxter", secure=secure, role=role)
 
     @classmethod
     def loopback(cls, port: int, robot: str = "baxter", **kw) -> "NetConfig":
@@ -196,6 +199,9 @@ class NetConfig:
             put("listen/exit_on_failure", False)
         if mode != "client" and json.loads(conf.get_json("connect/exit_on_failure")) is None:
             put("connect/exit_on_failure", False)
+        if self.secure:
+            from common import security
+            security.apply(conf, put, self.secure, self.role)
         for key, value in self.extra.items():
             put(key, value)
         log.info("zenoh: mode=%s listen=%s connect=%s multicast=%s config=%s",
@@ -205,7 +211,8 @@ class NetConfig:
 
     def describe(self) -> str:
         mode, listen, connect = getattr(self, "_resolved", None) or self.effective()
-        return f"mode={mode} listen={listen} connect={connect} robot={self.robot}"
+        sec = f" secure={self.role}@{self.secure}" if self.secure else ""
+        return f"mode={mode} listen={listen} connect={connect} robot={self.robot}{sec}"
 
 
 def add_connection_args(parser: argparse.ArgumentParser, *, default_mode: str | None = None) -> None:
@@ -220,3 +227,34 @@ def add_connection_args(parser: argparse.ArgumentParser, *, default_mode: str | 
                    help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 to accept other machines (repeatable)")
     g.add_argument("--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file")
     g.add_argument("--robot", metavar="NAME", default="baxter", help="robot name: keys telerobot/<NAME>/...")
+    add_security_args(g)
+    # the certificate role defaults to the command's; remembered here for parsers without dest="command"
+    parser.set_defaults(_command_name=parser.prog.split()[-1] if parser.prog else None)
+
+
+# -- --secure (common.security): mutual TLS with per-role certificates + access control ------
+def add_security_args(group) -> None:
+    """--secure DIR and --role ROLE (part of the connection flags of every command)."""
+    group.add_argument("--secure", metavar="DIR", default=None,
+                       help="mutually authenticated TLS with the certificates in DIR (make them with "
+                            "`telerobot certs DIR`) plus access control: only the master may publish "
+                            "master/command, only the slave slave/state; tcp/ endpoints become tls/")
+    group.add_argument("--role", metavar="ROLE", default=None,
+                       help="certificate role for --secure (default: the command's own: master, perception, "
+                            "slave, recorder for record, view, router)")
+
+
+def security_from_args(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """(secure dir, role) from parsed flags; the role defaults to the command's."""
+    secure = getattr(args, "secure", None)
+    if not secure:
+        return None, None
+    from common import security
+    role = (getattr(args, "role", None) or security.role_for_command(getattr(args, "command", None))
+            or security.role_for_command(getattr(args, "_command_name", None)))
+    if role is None:
+        raise ConfigError(f"--secure: which certificate? give --role ({', '.join(security.ROLES)})")
+    security.check_role(role)
+    if not Path(secure).is_dir():
+        raise ConfigError(f"--secure {secure!r}: no such directory (make it with `telerobot certs {secure}`)")
+    return secure, role

@@ -154,7 +154,7 @@ class Replayer:
                 break
         st.stopped = self._stop.is_set()
         st.wall_s = (self._clock() - wall_start) / 1e9
-        if self.progress is not None:
+        if self.progress is not None and not st.stopped:
             self.progress(self.span_s, self.span_s, st.total, False)
         return st
 

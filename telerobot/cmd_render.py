@@ -55,10 +55,11 @@ def _times(text: str | None) -> list[float] | None:
 
 def run(args) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
-    from telerobot.render import Timeline, animation, keyframe_strip, parse_camera
+    from telerobot.render import Timeline, animation, check_size, keyframe_strip, parse_camera
 
     times = _times(args.times)
     parse_camera(args.camera)
+    check_size(args.width, args.height)
     if not args.fps > 0:
         raise ConfigError(f"--fps must be > 0, got {args.fps!r}")
     if args.no_strip and args.format == "none":

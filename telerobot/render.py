@@ -83,7 +83,7 @@ def parse_camera(text: str | Camera | None) -> Camera:
     return Camera(vals[0], vals[1], vals[2], tuple(vals[3:6]) if len(vals) == 6 else DEFAULT_LOOKAT)
 
 
-def _check_size(width: int, height: int) -> tuple[int, int]:
+def check_size(width: int, height: int) -> tuple[int, int]:
     if not (16 <= int(width) <= 4096 and 16 <= int(height) <= 4096):
         raise ConfigError(f"frame size {width}x{height}: width and height must be in 16..4096 px")
     return int(width), int(height)
@@ -94,7 +94,7 @@ class FrameRenderer:
 
     def __init__(self, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1], *,
                  camera: str | Camera | None = None, superpixels: bool = False) -> None:
-        self.width, self.height = _check_size(width, height)
+        self.width, self.height = check_size(width, height)
         self.camera = parse_camera(camera)
         self.superpixels = superpixels
         import mujoco

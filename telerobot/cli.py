@@ -19,6 +19,9 @@ COMMANDS = (
     "report",
     "router",
     "master",
+    "record",
+    "replay",
+    "export",
 )
 
 EXIT_USAGE = 2

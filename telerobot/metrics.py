@@ -73,6 +73,28 @@ def transient(t: np.ndarray, e: np.ndarray, band: float = 0.05) -> tuple[float, 
     return peak, settle
 
 
+def waypoint_passes(t: np.ndarray, x_d: np.ndarray, x_e: np.ndarray, points: list,
+                    at_tol: float = 1e-3, dwell_s: float = 0.0) -> list[dict]:
+    """For each visit of a waypoint (x_d held within ``at_tol`` of it), how close x_e came [m].
+
+    A visit cut short by the end of the recording (shorter than ``dwell_s``) is left out:
+    the arm had no chance to arrive.
+    """
+    out = []
+    for i, p in enumerate(points):
+        p = np.asarray(p, dtype=float)
+        at = np.linalg.norm(x_d - p, axis=1) < at_tol
+        if not at.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], at.astype(int), [0]))))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b == len(t) and t[b - 1] - t[a] < dwell_s:
+                continue
+            err = float(np.min(np.linalg.norm(x_e[a:b] - p, axis=1)))
+            out.append({"point": i, "t_s": float(t[a]), "error_m": err})
+    return sorted(out, key=lambda r: r["t_s"])
+
+
 def restore_time(t_state: np.ndarray, q: np.ndarray, q_p: np.ndarray, t_world: np.ndarray,
                  d_true: np.ndarray, d_o: float) -> float | None:
     """Seconds from the obstacle last leaving beyond d_o to the posture within tolerance of q_p."""
@@ -125,6 +147,13 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
             sel = t >= t[0] + start
             m["cycle_rms_rad"] = cycle_rms(t[sel], e[sel], period)
         m["overshoot_rad"], m["settling_time_s"] = transient(t, e)
+        master = cfg.get("master") or {}
+        if master.get("input") == "waypoints" and master.get("points"):
+            passes = waypoint_passes(t, st["x_d"], st["x_e"], master["points"],
+                                     dwell_s=float(master.get("dwell_s", 0.0)))
+            m["waypoint_errors_m"] = [round(p["error_m"], 6) for p in passes]
+            tol = float((cfg.get("metrics") or {}).get("waypoints_tol_m", 0.01))
+            m["waypoints_reached"] = bool(passes) and all(p["error_m"] <= tol for p in passes)
         m["holds_in_state"] = int(np.count_nonzero(np.diff(st["holding"].astype(int)) == 1)) \
             + int(bool(st["holding"][0]))
         m["saturated_samples"] = int(np.count_nonzero(st["saturated"]))

@@ -117,3 +117,54 @@ class InProcessRuntime:
                          {h.node.name: h.stats() | {"metrics": h.node.metrics()} for h in hosts},
                          dict(self.bus.dropped))
 
+
+
+def resimulate(recording, inputs: list, **_: object) -> dict:
+    """Re-run a fresh in-process slave on recorded inputs; the new slave/state as a series.
+
+    ``inputs`` are ``(log_time_ns, topic, message)`` of ``master/command`` and
+    ``perception/collision`` in recording order. In an in-process recording the log time
+    is the publish time, and the master and perception tick before the slave at the same
+    instant, so an input is handed to the bus before the slave's tick at its log time;
+    the scenario's injected delays are applied again with the same seed. For a recording
+    of this runtime the result is identical to the recorded slave/state.
+    """
+    import numpy as np
+
+    from common.errors import RecordingError
+    from slave.node import SlaveNode
+
+    meta = recording.metadata.get("telerobot", {})
+    tree = meta.get("config")
+    if isinstance(tree, str):
+        tree = json.loads(tree)
+    if not isinstance(tree, dict):
+        raise RecordingError(f"{recording.path}: no scenario config in the metadata; cannot resimulate")
+    sc = Scenario(tree, source=f"recording:{recording.path}")
+    slave = SlaveNode.from_scenario(sc)
+    bus = InProcessBus(delay_links(sc), seed=sc.seed, robot=str(tree.get("robot", "baxter")))
+    ts: list[float] = []
+    qs: list[np.ndarray] = []
+
+    def keep(topic: str, data: bytes, now: int) -> None:
+        if topic == "slave/state":
+            from common.messages import SlaveState
+            st = SlaveState.from_bytes(data)
+            ts.append(st.t)
+            qs.append(st.q)
+
+    bus.tap(keep, "slave/state")
+    host = NodeHost(slave, bus)
+    host.start(0)
+    duration_ns = int(round(sc.duration_s * 1e9))
+    feed = sorted(inputs, key=lambda x: x[0])
+    i = 0
+    t = 0
+    while t <= duration_ns:
+        bus.advance(t)
+        while i < len(feed) and feed[i][0] <= t:
+            bus.send_raw(feed[i][1], feed[i][2].to_bytes())
+            i += 1
+        host.tick(t)
+        t = host.next_tick_ns
+    return {"t": np.asarray(ts), "q": np.asarray(qs).reshape(-1, 7)}

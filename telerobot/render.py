@@ -102,12 +102,7 @@ class FrameRenderer:
         from telerobot.scene_pose import ViewModel
         self._mj = mujoco
         self.vm = ViewModel(offscreen=(self.width, self.height))
-        try:
-            self._r = mujoco.Renderer(self.vm.model, self.height, self.width, max_geom=8000)
-        except Exception as exc:  # no EGL/GLX: ImportError, RuntimeError, mujoco.FatalError, ...
-            raise RenderError(f"cannot create an offscreen renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): "
-                              f"{exc}; install libegl1 and libegl-mesa0 (./install.sh) and set MUJOCO_GL=egl "
-                              "before anything imports mujoco") from None
+        self._r = _make_renderer(self.vm.model, self.height, self.width)
         self._cam = mujoco.MjvCamera()
         self.camera.apply(self._cam)
         self._opt = mujoco.MjvOption()
@@ -139,6 +134,30 @@ class FrameRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _make_renderer(model, height: int, width: int):
+    """mujoco.Renderer on the backend MuJoCo picked at import, or on EGL when that backend
+    is GLFW and there is no display (mujoco was imported before MUJOCO_GL=egl was set)."""
+    import mujoco
+    from mujoco.rendering.classic import renderer as classic
+    backend = getattr(getattr(classic.gl_context, "GLContext", None), "__module__", "")
+    headless = not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")
+    try:
+        if backend.startswith("mujoco.glfw") and headless:
+            from mujoco.egl import GLContext as EglContext
+            saved = classic.gl_context.GLContext
+            classic.gl_context.GLContext = EglContext
+            try:
+                log.info("no display and mujoco chose GLFW at import: rendering on EGL instead")
+                return mujoco.Renderer(model, height, width, max_geom=8000)
+            finally:
+                classic.gl_context.GLContext = saved
+        return mujoco.Renderer(model, height, width, max_geom=8000)
+    except Exception as exc:  # no GL context: ImportError, RuntimeError, mujoco.FatalError, ...
+        raise RenderError(f"cannot create an offscreen renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}, "
+                          f"backend {backend or 'none'}): {exc}. Install libegl1 and libegl-mesa0 (./install.sh) "
+                          "and set MUJOCO_GL=egl before anything imports mujoco") from None
 
 
 def annotate(img: np.ndarray, caption: str | None, lines: Sequence[str] = ()) -> np.ndarray:

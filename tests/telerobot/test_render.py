@@ -151,3 +151,14 @@ def test_markers_and_obstacle_shapes_on_the_view_model():
     assert add_markers(scn, Markers(superpixels=sp, show_background=True), reset=True) == 3
     small = mujoco.MjvScene(m, maxgeom=2)
     assert add_markers(small, Markers(x_d=np.zeros(3), p_cr=np.zeros(3), p_co=np.ones(3))) == 2  # full: stops
+
+
+def test_strip_works_when_mujoco_was_imported_first_without_a_display(recording, tmp_path):
+    """telerobot report may import mujoco before telerobot.render: still renders (on EGL)."""
+    code = ("import mujoco, sys\n"
+            "from telerobot.render import keyframe_strip\n"
+            f"print(keyframe_strip({str(recording)!r}, {str(tmp_path / 'k.png')!r}, frames=2, width={W}, height={H}))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL")}
+    r = subprocess.run([PY, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    tiles(tmp_path / "k.png", 2)

@@ -28,7 +28,7 @@ from common.robot_model import LEFT_NATURAL_POSTURE, NATURAL_POSTURE
 
 PY = sys.executable
 Q_A = np.array(NATURAL_POSTURE)
-Q_B = Q_A + np.array([0.9, 0.5, 0.0, -1.2, 0.0, 0.0, 0.0])  # swing out and stretch: a different silhouette
+Q_B = Q_A + np.array([1.2, 1.3, 0.0, -1.44, 0.0, 0.0, 0.0])  # swing out and stretch: a different silhouette
 X_D = np.array([0.75, -0.55, 0.1])
 BALL = Obstacle(name="ball", shape="sphere", size=np.array([0.08, 0.0, 0.0]), pos=np.array([0.85, -0.05, 0.25]))
 
@@ -191,37 +191,60 @@ def env_with(**kw) -> dict:
 
 
 # ============================================================================ tests
-def test_view_draws_the_arm_where_it_is_and_follows_the_joints(xvfb, publisher):
+def test_view_draws_the_arm_where_it_is_and_follows_the_joints(xvfb, publisher, tmp_path):
     proc = start(view_cmd(publisher), env_with(DISPLAY=xvfb))
+    predictions: dict[tuple, np.ndarray] = {}
+    last: dict = {}
+
+    def shows(q: np.ndarray):
+        """(box, window image) once the window's red pixels match the render of pose q."""
+        if proc.poll() is not None:
+            raise AssertionError(f"view exited {proc.returncode}: {proc.stderr.read()[-2000:]}")
+        img = grab(xvfb)
+        box = window_box(img)
+        if box is None:
+            return None
+        win = img[box[1]:box[3], box[0]:box[2]]
+        w, h = win.shape[1], win.shape[0]
+        if w < 200 or h < 150:
+            return None
+        for qq in (Q_A, Q_B):
+            if (qq.tobytes(), w, h) not in predictions:
+                predictions[(qq.tobytes(), w, h)] = predicted_red(qq, w, h)
+        mine = predictions[(q.tobytes(), w, h)]
+        other = predictions[((Q_B if q is Q_A else Q_A).tobytes(), w, h)]
+        red = red_mask(win)
+        # the arm's own pixels: where the two poses' renders differ
+        only_mine, only_other = mine & ~other, other & ~mine
+        last.update(iou=iou(red, mine), hit=red[only_mine].mean(), stray=red[only_other].mean(), box=box, img=img)
+        ok = last["iou"] > 0.6 and last["hit"] > 0.7 and last["stray"] < 0.3
+        return (box, win) if ok else None
+
+    def wait_shows(q: np.ndarray, what: str):
+        try:
+            return wait_for(lambda: shows(q), 30, what, poll=0.1)
+        except AssertionError:
+            if "img" in last:
+                from PIL import Image
+                Image.fromarray(last["img"]).save(tmp_path / "last_screen.png")
+            raise AssertionError(f"{what}: last red-pixel IoU with the offscreen render {last.get('iou')}, "
+                                 f"arm pixels drawn {last.get('hit')}, the other pose's {last.get('stray')}, "
+                                 f"window {last.get('box')}, screen saved to {tmp_path / 'last_screen.png'}")
     try:
-        def robot_shown():
-            if proc.poll() is not None:
-                raise AssertionError(f"view exited {proc.returncode}: {proc.stderr.read()[-2000:]}")
-            img = grab(xvfb)
-            box = window_box(img)
-            if box is None:
-                return None
-            win = img[box[1]:box[3], box[0]:box[2]]
-            return (box, win) if red_mask(win).sum() > 500 and green_mask(win).sum() > 20 else None
-        box, win_a = wait_for(robot_shown, 30, "the robot and x_d in the window")
-        w, h = box[2] - box[0], box[3] - box[1]
-        assert w >= 200 and h >= 150, f"window {w}x{h}"
         # where: the window's red pixels match an offscreen render of the same scene and camera
-        pred_a = predicted_red(Q_A, w, h)
-        assert iou(red_mask(win_a), pred_a) > 0.6, f"arm not where expected: IoU {iou(red_mask(win_a), pred_a):.2f}"
+        box, win_a = wait_shows(Q_A, "the arm drawn where the offscreen render puts it")
+        assert last["hit"] > 0.7 and last["stray"] < 0.3
+        assert shows(Q_B) is None, f"negative control: pose B must not match pose A's window ({last})"
+        assert green_mask(win_a).sum() > 20, "x_d is not drawn"
         assert yellow_mask(win_a).sum() > 50, "the obstacle is not drawn"
-        # the collision line and points (magenta) are drawn
-        f = win_a.astype(float)
+        f = win_a.astype(float)  # the collision points and their line (magenta)
         assert ((f[..., 0] > 120) & (f[..., 2] > 120) & (f[..., 1] < 0.6 * f[..., 0])).sum() > 10, "no p_cr-p_co line"
+        w, h = box[2] - box[0], box[3] - box[1]
+        assert (predictions[(Q_A.tobytes(), w, h)] ^ predictions[(Q_B.tobytes(), w, h)]).sum() > 2000, \
+            "test poses too similar"
 
         publisher.q = Q_B.copy()
-        pred_b = predicted_red(Q_B, w, h)
-        assert iou(pred_a, pred_b) < 0.8, "test poses too similar"
-
-        def moved():
-            win = grab(xvfb)[box[1]:box[3], box[0]:box[2]]
-            return win if iou(red_mask(win), pred_b) > 0.6 else None
-        win_b = wait_for(moved, 20, "the window to show the new joint angles")
+        _, win_b = wait_shows(Q_B, "the window to show the new joint angles")
         assert np.abs(win_b.astype(int) - win_a.astype(int)).sum(axis=2).astype(bool).sum() > 2000
 
         t0 = time.monotonic()

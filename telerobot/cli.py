@@ -22,6 +22,8 @@ COMMANDS = (
     "record",
     "replay",
     "export",
+    "view",
+    "render",
 )
 
 EXIT_USAGE = 2

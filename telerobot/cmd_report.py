@@ -3,8 +3,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
+
+from common.errors import TelerobotError
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,6 +45,11 @@ def write_report(file: str | Path, out_dir: str | Path) -> dict:
     rec = read_recording(file)
     m = metrics.compute(rec)
     written = figures.write_all(rec, out)
+    try:
+        from telerobot.render import keyframe_strip
+        written.append(keyframe_strip(rec, out / "keyframes.png", frames=6))
+    except TelerobotError as exc:  # no offscreen GL on this machine: the rest of the report stands
+        log.warning("no keyframe strip: %s", exc)
     m["figures"] = [p.name for p in written]
     (out / "metrics.json").write_text(json.dumps(m, indent=2, sort_keys=True))
     meta = rec.metadata.get("telerobot", {})

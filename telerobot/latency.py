@@ -272,6 +272,8 @@ def failure_delays(rows: list[dict]) -> dict[str, dict]:
     out = {}
     base = [r for r in rows if r["ms"] == 0 and not r["jitter_ms"] and not r["loss"]]
     for t in TOPICS:
+        if not any(r["topic"] == t and (r["ms"] or r["jitter_ms"] or r["loss"]) for r in rows):
+            continue  # not swept
         pure = sorted([r for r in rows if r["topic"] == t and not r["jitter_ms"] and not r["loss"]] + base,
                       key=lambda r: r["ms"])
         contact = next((r["ms"] for r in pure if (r["contacts"] or 0) > 0), None)

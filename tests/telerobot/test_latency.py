@@ -43,6 +43,7 @@ def test_report_files(small_sweep, tmp_path):
     assert "| master/command 50 ms |" in text and "Collision avoidance fails" in text
     data = json.loads((tmp_path / "latency.json").read_text())
     assert len(data["rows"]) == 4 and set(data["failure"]) == {"master/command", "perception/collision"}
+    assert set(failure_delays(rows[:2])) == {"master/command"}  # only swept topics are named
     assert (tmp_path / "latency.png").stat().st_size > 10_000
     f = failure_delays(rows)
     assert f["master/command"]["first_contact_ms"] in (None, 0.0, 50.0)

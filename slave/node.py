@@ -103,7 +103,8 @@ class SlaveNode(Node):
             self.sim.set_payload_mass(payload)
             self._payload = payload
             out.append(self.event("info", "payload", f"payload {payload:.3f} kg at t={t:.3f} s"))
-        saturated = self.sim.step(tau)
+        # the controller clips at the effort limits itself, so the sim never sees more
+        saturated = self.sim.step(tau) or getattr(self.controller, "saturated", False)
         self._place_obstacles(self.sim.t)
         contacts = self.sim.contacts() if self.obstacles else 0
         if contacts:

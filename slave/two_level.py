@@ -14,6 +14,7 @@ import numpy as np
 from common.config import from_dict
 from common.kinematics import ArmKinematics
 from common.messages import NO_OBSTACLE_DISTANCE_M, CollisionInfo, Learning, MasterCommand
+from slave.collision_filter import CollisionFilter
 from slave.config import ControllerConfig
 from slave.dynamic_controller import DynamicController, DynamicParams, NonFiniteTorqueError
 from slave.kinematic_controller import KinematicController, KinematicParams
@@ -41,6 +42,7 @@ class TwoLevelController:
         self.x_d = self.x_e.copy()
         self._xdot_zero = np.zeros(3)
         self.dynamic.reset(0.0, self.q_d, self.q_d)
+        self.collision_filter = CollisionFilter()
         self.nn_failures = 0
 
     # read-only views for slave/state
@@ -58,6 +60,11 @@ class TwoLevelController:
         return float(self.kinematic.alpha)
 
     @property
+    def saturated(self) -> bool:
+        """The dynamic level clipped a torque at its effort limit this tick."""
+        return bool(self.dynamic.diag.saturated)
+
+    @property
     def d(self) -> float:
         return float(min(self.kinematic.d, NO_OBSTACLE_DISTANCE_M))
 
@@ -68,7 +75,7 @@ class TwoLevelController:
             xdot_d = self._xdot_zero if holding else np.asarray(cmd.xdot_d)
         else:
             xdot_d = self._xdot_zero
-        arm = col.arms.get("right") if col is not None else None
+        arm = self.collision_filter.step(self.dt, col.arms.get("right") if col is not None else None)
         self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, xdot_d, arm)
         self.x_e = self.kin.ee_position(q)
         try:

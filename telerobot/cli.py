@@ -24,6 +24,10 @@ COMMANDS = (
     "export",
     "view",
     "render",
+    "slave",
+    "perception",
+    "certs",
+    "latency",
 )
 
 EXIT_USAGE = 2

@@ -1,0 +1,85 @@
+"""The paper's experiments A-D and the shoulder case, run for real in-process (MuJoCo,
+both controller levels, the bus, MCAP), checked against what the issues require.
+
+Each run is cached per module so a comparison and its baseline are computed once.
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import pytest
+
+from common import scenario
+from telerobot.results import finish_run
+from telerobot.runtime import InProcessRuntime
+
+D_C = 0.10  # [m] controller.kinematic.d_c default
+
+
+@functools.lru_cache(maxsize=None)
+def run(name: str, *overrides: str) -> dict:
+    import tempfile
+    out = tempfile.mkdtemp(prefix=f"tr-{name}-")
+    sc = scenario.load(name, list(overrides))
+    return finish_run(InProcessRuntime(sc).run(out), figures=False)
+
+
+def _num(v) -> float:
+    return math.inf if v == "inf" else float(v)
+
+
+def test_A_learning_reduces_the_error_cycle_by_cycle():
+    on = run("neural_learning")
+    off = run("neural_learning", "controller.neural=false")
+    r_on, r_off = on["cycle_rms_rad"], off["cycle_rms_rad"]
+    assert len(r_on) >= 8
+    assert all(b < a for a, b in zip(r_on, r_on[1:])), r_on  # falls cycle by cycle
+    assert r_on[-1] <= 0.3 * r_off[-1], (r_on[-1], r_off[-1])
+    assert on["envelope_violations"] == 0
+
+
+@pytest.mark.parametrize("payload, period", [(0.0, 2.0), (2.0, 2.0), (2.0, 4.0), (0.7, 3.1)])
+def test_A_guarantee_holds_for_other_payloads_and_periods(payload, period):
+    m = run("neural_learning", f"sim.payload_kg={payload}", f"master.period_s={period}",
+            f"metrics.period_s={period}", f"duration_s={1.0 + 3 * period}")
+    assert m["envelope_violations"] == 0 and m["envelope_ratio_max"] < 1.0
+    assert m["contacts"] == 0
+
+
+def test_B_transformation_bounds_the_transient():
+    on = run("tracking")
+    off = run("tracking", "controller.error_transform=false")
+    assert on["envelope_violations"] == 0
+    assert on["overshoot_rad"] < off["overshoot_rad"]
+    assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
+
+
+def test_C_avoidance_with_ground_truth():
+    on = run("collision_avoidance", "perception.source=truth")
+    off = run("collision_avoidance", "perception.source=truth", "controller.avoidance=false")
+    assert on["contacts"] == 0
+    assert on["min_distance_m"] >= D_C
+    assert on["waypoints_reached"] and len(on["waypoint_errors_m"]) >= 3
+    assert off["contacts"] > 0  # so the comparison means something
+
+
+def test_C_avoidance_with_perception():
+    m = run("collision_avoidance")  # perception.source = "kinect", the default
+    assert m["contacts"] == 0
+    assert m["min_distance_m"] >= D_C - 0.02
+    assert m["waypoints_reached"]
+
+
+@pytest.mark.parametrize("source", ["truth", "kinect"])
+def test_D_restoration(source):
+    m = run("restoration", f"perception.source={source}")
+    assert m["contacts"] == 0
+    assert m["ee_deviation_max_m"] <= 0.01
+    assert _num(m["restore_time_s"]) <= 5.0
+
+
+def test_shoulder_obstacle_is_avoided():
+    m = run("shoulder", "perception.source=truth")
+    assert m["contacts"] == 0
+    assert m["min_distance_m"] >= D_C

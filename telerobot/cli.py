@@ -14,6 +14,7 @@ import sys
 from common.errors import ConfigError, TelerobotError
 
 COMMANDS = (
+    "demo",
     "run",
     "bench",
     "report",

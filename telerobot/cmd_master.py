@@ -51,6 +51,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from master.config import INPUTS
 
     g = p.add_argument_group("input")
+    g.add_argument("--scenario", metavar="NAME", default=None,
+                   help="take the input from a scenario's [master] table (built-in name or .toml path) "
+                        "instead of the flags below; the scenario the slave runs, e.g. demo")
+    g.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                   help="override a scenario key with --scenario, e.g. --set master.period_s=3")
     g.add_argument("--input", choices=[i for i in INPUTS if i != "none"], default="keyboard",
                    help="input device (default: keyboard)")
     g.add_argument("--rate-hz", type=float, default=100.0, help="command rate [Hz] (default 100)")
@@ -98,6 +103,13 @@ def register(subparsers) -> None:
 def config_from_args(args) -> "MasterConfig":  # noqa: F821
     from master.config import MasterConfig
 
+    if getattr(args, "scenario", None):
+        from common import scenario as scenarios
+        table = scenarios.load(args.scenario, args.overrides).section("master")
+        if table.get("input", "none") == "none":
+            raise ConfigError(f"scenario {args.scenario!r} has no operator input ([master] input = \"none\")")
+        table.setdefault("exit_when_done", not args.keep_running)
+        return MasterConfig.from_dict(table)
     d = {"input": args.input, "rate_hz": args.rate_hz, "period_s": args.period_s, "cycles": args.cycles,
          "move_s": args.move_s, "dwell_s": args.dwell_s, "step_mm": args.step_mm, "start": args.start,
          "exit_when_done": not args.keep_running}

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import json
 import os
 import signal
 import sys
@@ -30,7 +31,11 @@ def register(subparsers) -> None:
     p.add_argument("--topics", metavar="PATTERN", default="**",
                    help="Zenoh key expression relative to telerobot/<robot>/, e.g. 'slave/*' (default: **)")
     p.add_argument("--duration", metavar="S", type=float, default=None, help="stop after S seconds")
-    p.add_argument("--scenario", metavar="NAME", default="", help="scenario name stored in the metadata")
+    p.add_argument("--scenario", metavar="NAME", default="",
+                   help="the scenario the nodes run (built-in or .toml): its configuration is stored in the "
+                        "metadata so `telerobot report` computes the scenario's metrics")
+    p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                   help="the nodes' scenario overrides (repeatable), stored with the scenario")
     from common.netconfig import add_connection_args
     add_connection_args(p)
     p.set_defaults(func=run)
@@ -61,7 +66,13 @@ def run(args) -> int:
     try:
         with open_bus(net) as bus:
             meta = {"scenario": args.scenario, "robot": net.robot, "network": net.describe(),
-                    "config": {"topics": args.topics, "duration_s": args.duration, "pid": os.getpid()}}
+                    "runtime": "distributed",
+                    "recorder": {"topics": args.topics, "duration_s": args.duration, "pid": os.getpid()}}
+            if args.scenario:
+                from common import scenario as scenarios
+                sc = scenarios.load(args.scenario, args.overrides)  # ScenarioError: exit 2
+                meta.update(scenario=sc.name, config=json.dumps(sc.tree, sort_keys=True),
+                            overrides=json.dumps(args.overrides))
             rec = Recorder(bus, out, meta, pattern=args.topics)
             try:
                 print(f"recording telerobot/{net.robot}/{args.topics} -> {out} "

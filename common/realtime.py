@@ -229,6 +229,7 @@ class RealtimeHost:
                 # after a long stall a burst would only make every later tick late too: skip
                 k_next = (time.monotonic_ns() - t0) // period + 1
                 self.skipped += k_next - k
+                self.overruns += k_next - k  # a skipped deadline is a tick that started (far) too late
                 k = k_next
                 prev_start = None  # the next interval is not a period: keep it out of the jitter
 

@@ -50,6 +50,10 @@ class ControllerConfig:
     restoration: bool = True  # restoration through the parallel system, (11)-(18)
     hold_kp: float = 300.0  # [N m/rad] joint hold stiffness (mode = hold)
     hold_kd: float = 20.0  # [N m s/rad] joint hold damping (mode = hold)
+    # where theta_d starts: "measured" (the arm's posture at start: e(0) = 0) or "natural"
+    # (NATURAL_POSTURE, whatever the arm's: with sim.initial_q elsewhere, a step of e(0)
+    # whose transient the prescribed performance must bound, as in the paper's Fig. 16)
+    reference_start: str = "measured"
     dynamic: dict = field(default_factory=dict)  # DynamicParams overrides
     kinematic: dict = field(default_factory=dict)  # KinematicParams overrides
 
@@ -57,6 +61,8 @@ class ControllerConfig:
         if self.mode not in CONTROLLER_MODES:
             raise ConfigError(f"controller.mode {self.mode!r}: choose one of {', '.join(CONTROLLER_MODES)}")
         require(self.hold_kp >= 0 and self.hold_kd >= 0, "controller.hold_kp/hold_kd must be >= 0")
+        require(self.reference_start in ("measured", "natural"),
+                f"controller.reference_start {self.reference_start!r}: choose measured or natural")
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,7 @@ class SimSection:
     payload_kg: float = 0.0  # [kg]
     payload_attach_s: float = 0.0  # [s]
     payload_detach_s: float = -1.0  # [s], < 0: never
+    initial_q: tuple | None = None  # [rad] right-arm posture at start (default NATURAL_POSTURE)
 
     def __post_init__(self) -> None:
         require(0.0 <= self.payload_kg <= 10.0, f"sim.payload_kg must be in [0, 10], got {self.payload_kg}")

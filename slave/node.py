@@ -17,6 +17,7 @@ from common.config import digest, from_dict
 from common.messages import (NO_OBSTACLE_DISTANCE_M, ArmCollision, CollisionInfo, Learning, MasterCommand,
                              Obstacle, SlaveState, WorldState)
 from common.node import Inbox, Node, Outbox, Sub
+from common.robot_model import NATURAL_POSTURE
 from common.scenario import Scenario
 from slave.config import ControllerConfig, SimSection, SlaveConfig, obstacles_from_list
 from slave.controller import make_controller
@@ -35,10 +36,12 @@ class SlaveNode(Node):
         self.simcfg = sim
         self.rate_hz = slave.rate_hz
         self.collision_source = collision_source
+        extra = {} if sim.initial_q is None else {"initial_q": list(sim.initial_q)}
         self.sim = BaxterSim(SimConfig(timestep=1.0 / slave.rate_hz, gravity_compensation=sim.gravity_compensation,
-                                       payload_mass_kg=sim.payload_at(0.0), obstacles=tuple(obstacles)))
+                                       payload_mass_kg=sim.payload_at(0.0), obstacles=tuple(obstacles), **extra))
         self.obstacles = tuple(obstacles)
-        self.controller = make_controller(controller, self.sim.q.copy())
+        q_ref0 = NATURAL_POSTURE.copy() if controller.reference_start == "natural" else self.sim.q.copy()
+        self.controller = make_controller(controller, q_ref0)
         self._digest = digest({"slave": slave, "controller": controller, "sim": sim})
         self._tick = 0
         self._world_every = max(1, int(round(slave.rate_hz / slave.world_rate_hz)))

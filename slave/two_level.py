@@ -41,7 +41,7 @@ class TwoLevelController:
         self.x_e = self.kin.ee_position(self.q_d)
         self.x_d = self.x_e.copy()
         self._xdot_zero = np.zeros(3)
-        self.dynamic.reset(0.0, self.q_d, self.q_d)
+        self._started = False  # the envelope starts from the first measured e(0), see step()
         self.collision_filter = CollisionFilter()
         self.nn_failures = 0
 
@@ -75,6 +75,10 @@ class TwoLevelController:
             xdot_d = self._xdot_zero if holding else np.asarray(cmd.xdot_d)
         else:
             xdot_d = self._xdot_zero
+        if not self._started:
+            # branches of (26)-(27) and rho0 follow the sign and size of e(0) = q(0) - theta_d(0)
+            self.dynamic.reset(t, q, self.q_d)
+            self._started = True
         arm = self.collision_filter.step(self.dt, col.arms.get("right") if col is not None else None)
         self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, xdot_d, arm)
         self.x_e = self.kin.ee_position(q)

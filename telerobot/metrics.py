@@ -59,18 +59,23 @@ def cycle_rms(t: np.ndarray, e: np.ndarray, period_s: float) -> list[float]:
 def transient(t: np.ndarray, e: np.ndarray, band: float = 0.05) -> tuple[float, float]:
     """(overshoot [rad], settling time [s]) of the joint errors.
 
-    Overshoot is the peak of max_i |e_i(t)|; the settling time is when that norm enters
-    and stays within ``band`` x its peak (the 5 % settling time of Lemma 2's discussion).
+    Overshoot: how far the errors swing past zero to the side opposite their start,
+    max_i max_t(-sign(e_i(0)) e_i(t)); for joints starting at zero error (within 1 mrad)
+    it is their peak |e_i|. Settling time: when max_i |e_i(t)| enters and stays within
+    ``band`` x its peak (the 5 % settling time of Lemma 2's discussion).
     """
     if len(t) == 0:
         return 0.0, 0.0
+    s0 = np.sign(np.where(np.abs(e[0]) > 1e-3, e[0], 0.0))
+    swing = np.where(s0 != 0, -s0 * e, np.abs(e))
+    overshoot = float(max(swing.max(), 0.0))
     mag = np.max(np.abs(e), axis=1)
     peak = float(mag.max())
     if peak <= 0:
-        return 0.0, 0.0
+        return overshoot, 0.0
     outside = np.nonzero(mag > band * peak)[0]
     settle = float(t[outside[-1] + 1] - t[0]) if outside[-1] + 1 < len(t) else float("inf")
-    return peak, settle
+    return overshoot, settle
 
 
 def waypoint_passes(t: np.ndarray, x_d: np.ndarray, x_e: np.ndarray, points: list,
@@ -146,7 +151,9 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
             start = float((cfg.get("metrics") or {}).get("cycle_start_s", 0.0))
             sel = t >= t[0] + start
             m["cycle_rms_rad"] = cycle_rms(t[sel], e[sel], period)
-        m["overshoot_rad"], m["settling_time_s"] = transient(t, e)
+        window = float((cfg.get("metrics") or {}).get("transient_window_s", 0.0))
+        sel = t <= t[0] + window if window > 0 else slice(None)
+        m["overshoot_rad"], m["settling_time_s"] = transient(t[sel], e[sel])
         master = cfg.get("master") or {}
         if master.get("input") == "waypoints" and master.get("points"):
             passes = waypoint_passes(t, st["x_d"], st["x_e"], master["points"],

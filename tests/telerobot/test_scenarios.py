@@ -51,6 +51,18 @@ def test_B_transformation_bounds_the_transient():
     on = run("tracking")
     off = run("tracking", "controller.error_transform=false")
     assert on["envelope_violations"] == 0
+    # the transformation's extra gain (2 k1 rho eta + rho_dot/rho e) settles the start
+    # transient faster; it swings slightly past zero where the overdamped baseline does not
+    assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
+    assert on["overshoot_rad"] < 0.5 * 0.15  # far inside delta * rho0 (Lemma 2)
+
+
+def test_B_without_networks_the_transformation_is_the_guarantee():
+    # an unknown 1.3 kg payload and no learning: the plain loop leaves rho(t), the
+    # transformed one stays inside it, with less overshoot and a finite settling time
+    on = run("tracking", "sim.payload_kg=1.3", "controller.neural=false")
+    off = run("tracking", "sim.payload_kg=1.3", "controller.neural=false", "controller.error_transform=false")
+    assert on["envelope_violations"] == 0 and off["envelope_violations"] > 0
     assert on["overshoot_rad"] < off["overshoot_rad"]
     assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
 

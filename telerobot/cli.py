@@ -29,6 +29,7 @@ COMMANDS = (
     "perception",
     "certs",
     "latency",
+    "experiments",
 )
 
 EXIT_USAGE = 2

@@ -90,6 +90,16 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "ρ(t) (δ = 1, ρ0 = 0.15, ρ∞ = 0.02, p = 1.5) during the transient (Fig. 16 b, d).",
         quick_s=4.0, figures=("envelope.png",)),
     Experiment(
+        "B-payload", "B", "Tracking with an unknown 1.3 kg payload and no neural learning",
+        "tracking", "controller.error_transform", "error transformation", "transform",
+        (Measure("overshoot_rad", "overshoot max|e_i| [rad]", LOWER),
+         Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
+         Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
+         Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1")),
+        "Not in the paper: B with the networks off and a payload the controller does not know, so the "
+        "plain loop has a steady error; the transformation alone must keep e inside ρ(t) (Lemma 2).",
+        quick_s=4.0, overrides=("sim.payload_kg=1.3", "controller.neural=false"), figures=("envelope.png",)),
+    Experiment(
         "C", "C", "Collision avoidance, Kinect perception (paper V-C, Figs. 17–19)", "collision_avoidance",
         "controller.avoidance", "collision avoidance", "avoidance",
         (Measure("contacts", "contacts [sim steps]", LOWER, "0"),

@@ -135,7 +135,7 @@ def test_markdown_table_escapes_pipes_and_marks_targets():
 def test_select_and_plan(tmp_path):
     assert [e.id for e in ex.select("")] == [e.id for e in ex.EXPERIMENTS]
     assert [e.id for e in ex.select("C")] == ["C", "C-truth"]
-    assert [e.id for e in ex.select("b,c-truth")] == ["B", "C-truth"]
+    assert [e.id for e in ex.select("b,c-truth")] == ["B", "B-payload", "C-truth"]
     with pytest.raises(ConfigError, match="valid: A,B,C,D,S"):
         ex.select("A,E")
     specs = ex.plan(ex.select("C-truth"), tmp_path, quick=True, overrides=("duration_s=1",))
@@ -175,7 +175,8 @@ def test_quick_suite_B_D(tmp_path, capsys):
     elapsed = time.perf_counter() - t0
     assert rc == 0
     err = capsys.readouterr().err
-    names = ["B-transform-on", "B-transform-off", "D-restoration-on", "D-restoration-off"]
+    names = ["B-transform-on", "B-transform-off", "B-payload-transform-on", "B-payload-transform-off",
+             "D-restoration-on", "D-restoration-off"]
     for n in names:
         assert f"started  {n}" in err and f"finished {n}" in err
         d = out / n
@@ -185,8 +186,8 @@ def test_quick_suite_B_D(tmp_path, capsys):
 
     md = (out / "results.md").read_text()
     assert "Quick mode" in md
-    table = [line for line in md.splitlines() if line.startswith("| B |") or line.startswith("| D |")]
-    assert len(table) == 4 + 4
+    table = [line for line in md.splitlines() if line.startswith(("| B |", "| B-payload |", "| D |"))]
+    assert len(table) == 4 + 4 + 4
     assert "![B with: envelope.png](B-transform-on/envelope.png)" in md
     assert "**Paper:**" in md and "**Measured:**" in md
 

@@ -117,6 +117,19 @@ def distance_alpha(st: dict, ws: dict | None, out: Path) -> Path:
     return _save(fig, out / "distance_alpha.png")
 
 
+def _obstacle_patch(plt, ob, a: int, b: int):
+    """The obstacle's outline projected on axes (a, b): circle, box, or capsule (as its box)."""
+    style = dict(fill=False, ec="r", lw=0.8, alpha=0.5)
+    if ob.shape == "sphere":
+        return plt.Circle((ob.pos[a], ob.pos[b]), ob.size[0], **style)
+    if ob.shape == "box":
+        ha, hb = ob.size[a], ob.size[b]
+    else:  # capsule along its z axis (obstacles are not rotated in the scenarios' outlines)
+        r, h = ob.size[0], ob.size[1]
+        ha, hb = (r + h if a == 2 else r), (r + h if b == 2 else r)
+    return plt.Rectangle((ob.pos[a] - ha, ob.pos[b] - hb), 2 * ha, 2 * hb, **style)
+
+
 def posture_series(st: dict, rec: Recording, out: Path, frames: int = 8) -> Path:
     """Stick figures of the arm at evenly spaced times with the obstacles (paper Fig. 19)."""
     from common.kinematics import ArmKinematics
@@ -139,9 +152,7 @@ def posture_series(st: dict, rec: Recording, out: Path, frames: int = 8) -> Path
             if len(ws_times):
                 near = ws_times[np.argmin(np.abs(ws_times - t[i]))]
                 for ob in obstacles[near]:
-                    r = ob.size[0]
-                    ax.add_patch(plt.Rectangle((ob.pos[a] - r, ob.pos[b] - r), 2 * r, 2 * r, fill=False,
-                                               ec="r", lw=0.8, alpha=0.5))
+                    ax.add_patch(_obstacle_patch(plt, ob, a, b))
         ax.set(xlabel="xyz"[a] + " [m]", ylabel="z [m]", title=f"Posture over time, {name}")
         ax.set_aspect("equal", adjustable="datalim")
     axes[0].legend(fontsize=7, ncol=2)

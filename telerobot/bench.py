@@ -34,7 +34,8 @@ def bench_networks(repeats: int = 300) -> dict:
 
 def bench_slave_tick(repeats: int = 2000) -> dict:
     """One whole slave tick (kinematic level, dynamic level with full-size networks, one
-    MuJoCo step, the messages it builds), driven by a fresh command every tick."""
+    MuJoCo step, the messages it builds), with a fresh command every 10th tick: the master
+    publishes at 100 Hz, the slave ticks at 1 kHz."""
     from common import scenario
     from common.bus import Subscription
     from common.messages import MasterCommand
@@ -53,7 +54,8 @@ def bench_slave_tick(repeats: int = 2000) -> dict:
         t = k * 1e-3
         x = x0 + np.array([0.0, 0.05 * np.sin(2 * np.pi * t / 2.5), 0.0])
         v = np.array([0.0, 0.05 * 2 * np.pi / 2.5 * np.cos(2 * np.pi * t / 2.5), 0.0])
-        sub.push(MasterCommand(x_d=x, xdot_d=v).stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
+        if k % 10 == 1:
+            sub.push(MasterCommand(x_d=x, xdot_d=v).stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
         inbox.refresh()
         node.step(k * 1_000_000, inbox)
 

@@ -5,12 +5,14 @@ Per tick, on the reference posture θ_d (J_e is 3×7, all quantities in the base
     e_x   = x_d − x_e(θ_d),   ẋ_e = ẋ_d + K_e e_x, |ẋ_e| ≤ xdot_max          (5)
     J†    = J_eᵀ (J_e J_eᵀ + λ² I)⁻¹, N = I − J† J_e   (λ = 0 away from singularities)
     θ̇_0   = J† ẋ_e + N z_lim                       (z_lim: soft joint-limit push)
-    ẋ_o   = 0 | γ(d) v_max n | v_max n,  n = (p_cr − p_co)/|p_cr − p_co|      (8)
+    ẋ_o   = β · (0 | γ(d) v_max | v_max) n,  n = (p_cr − p_co)/|p_cr − p_co|  (8)
+            β ∈ [0, 1] the approach gate (``slave.approach``; β = 1 is the paper's (8))
     z_o   = [ẋ_oᵀ J_o N]† (ẋ_oᵀ ẋ_o − ẋ_oᵀ J_o θ̇_0)                      (10), (15), (17)
     ẋ_r   = K_r e_r,  e_r = x_r(θ_r) − x_r(θ_d) for S1, E1, W1                 (14)
     z_r   = [ẋ_rᵀ J_r N]† (ẋ_rᵀ ẋ_r − ẋ_rᵀ J_r θ̇_0)                      (13), (16), (18)
     θ̇_d   = θ̇_0 + N [α z_o + (1 − α) z_r],  α of (20)                      (19), (21)
-    θ_d  += dt θ̇_d  (after joint-velocity scaling and the joint box)
+            solved with joint clamping: J_e → J_e W, N → N_W (``slave.joint_clamping``)
+    θ_d  += dt θ̇_d  (then the joint box)
 
 and the parallel system (11) advances θ_r (``slave.parallel_system``).
 
@@ -42,9 +44,21 @@ Choices (the paper leaves them open):
   readable numpy path through ``ArmKinematics.point_jacobian`` and ``slave.pinv``
   (~150 µs). Tests check they agree to 1e-9.
 * Joint limits: the URDF box shrunk by ``joint_margin``; a null-space push inside a
-  ``limit_band`` strip; velocities of joints pinned on the box and moving outwards are
-  zeroed, then θ̇_d is scaled uniformly to ``velocity_fraction`` × the URDF velocity
-  limits (headroom for the dynamic level's v_d), then θ_d is clamped into the box.
+  ``limit_band`` strip; then clamping with task re-solution (``slave.joint_clamping``):
+  towards a limit a joint may move at most ``limit_brake`` × the remaining distance; a
+  joint that would exceed that is fixed at the bound and (21) is solved again for the
+  others (J_e W, N_W, z_o, z_r recomputed), so the EE task and the reduced constraints
+  are carried by the free joints. Joint speeds are kept within ``velocity_fraction`` ×
+  the URDF limits (headroom for the dynamic level's v_d) by scaling the null-space part
+  (the task part only if it alone is too fast). Before, a pinned joint's outward
+  velocity was merely zeroed and its share of ẋ_e lost (0.1 m EE drift near the shoulder).
+  The parallel system (11) uses the same clamping, so θ_r = θ_d without obstacle.
+* Approach gate on (8) (``slave.approach``): the paper's ẋ_o keeps pushing while
+  d < d_o even when the obstacle has stopped; against a static obstacle the arm then
+  retreats until joints hit their limits. Here (8) acts unchanged while the gap closes
+  (obstacle or EE task moving p_cr and p_co together at ≥ ``approach_speed_ref``) or
+  d ≤ ``d_s`` (fading over ``d_s_band`` above), and fades out (``approach_release_s``) when neither holds. A departure
+  from the paper; ``approach_gate = false`` gives the paper's (8) as written.
 """
 from __future__ import annotations
 
@@ -61,6 +75,8 @@ from common.errors import TelerobotError
 from common.kinematics import ArmKinematics
 from common.messages import NO_OBSTACLE_DISTANCE_M, ArmCollision
 from common.robot_model import JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE, RESTORATION_POINTS, VELOCITY_LIMITS
+from slave.approach import ObstacleVelocity, near_gate
+from slave.joint_clamping import clamped_solve
 from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, tick
 from slave.parallel_system import JointLimits, ParallelSystem
 from slave.pinv import damped_pinv_auto
@@ -108,6 +124,15 @@ class KinematicParams:
     limit_band: float = 0.2  # [rad] strip inside the box where the null-space push acts
     limit_gain: float = 5.0  # [1/s] null-space push per rad of depth into the strip
     velocity_fraction: float = 0.9  # θ̇_d capped at this fraction of the URDF velocity limits
+    limit_brake: float = 20.0  # [1/s] max joint speed towards a limit per rad left (clamping bound)
+    approach_gate: bool = True  # gate (8) on the gap closing (False: the paper's (8) as written)
+    d_s: float = 0.13  # [m] at or below this (8) acts in full whether or not anything approaches
+    d_s_band: float = 0.03  # [m] above d_s that unconditional part fades out over this width
+    approach_speed_ref: float = 0.02  # [m/s] closing speed at which the gate is fully open
+    approach_rise_s: float = 0.05  # [s] time constant of the closing gate opening (smooths 30 Hz samples)
+    approach_release_s: float = 0.3  # [s] time constant of the gate closing again
+    obstacle_velocity_tau_s: float = 0.1  # [s] low-pass of the obstacle-point velocity estimate
+    obstacle_speed_max: float = 1.0  # [m/s] clip of one p_co difference quotient (closest-point jumps)
 
     def __post_init__(self) -> None:
         p = "controller.kinematic"
@@ -125,6 +150,15 @@ class KinematicParams:
         require(0 <= self.joint_margin <= 0.2, f"{p}.joint_margin must be in [0, 0.2] rad, got {self.joint_margin}")
         require(self.limit_band >= 0 and self.limit_gain >= 0, f"{p}.limit_band and limit_gain must be >= 0")
         require(0 < self.velocity_fraction <= 1, f"{p}.velocity_fraction must be in (0, 1], got {self.velocity_fraction}")
+        require(self.limit_brake > 0, f"{p}.limit_brake must be > 0 [1/s], got {self.limit_brake}")
+        require(self.d_c <= self.d_s and self.d_s_band > 0 and self.d_s + self.d_s_band <= self.d_o,
+                f"{p}: need d_c <= d_s, d_s_band > 0, d_s + d_s_band <= d_o [m], got d_s={self.d_s}, "
+                f"d_s_band={self.d_s_band}")
+        require(self.approach_speed_ref > 0, f"{p}.approach_speed_ref must be > 0 [m/s]")
+        require(self.approach_rise_s > 0 and self.approach_release_s > 0,
+                f"{p}.approach_rise_s and approach_release_s must be > 0 [s]")
+        require(self.obstacle_velocity_tau_s > 0, f"{p}.obstacle_velocity_tau_s must be > 0 [s]")
+        require(self.obstacle_speed_max > 0, f"{p}.obstacle_speed_max must be > 0 [m/s]")
 
 
 def reduced_null_motion(v: np.ndarray, jac: np.ndarray, nproj: np.ndarray, dq0: np.ndarray,
@@ -178,7 +212,8 @@ class KinematicController:
     ``x_e`` EE of θ_d at the start of the tick [m] (so e_x = x_d − x_e), ``e_x`` [m],
     ``xdot_e`` [m/s], ``alpha``, ``d`` [m] (NO_OBSTACLE_DISTANCE_M without obstacle),
     ``q_p`` θ_r after the tick [rad], ``xdot_o`` [m/s], ``z_o``, ``z_r`` [rad/s],
-    ``x_d`` the target in use [m], ``manipulability``, ``damping`` (λ of J_e†).
+    ``x_d`` the target in use [m], ``manipulability``, ``damping`` (λ of J_e†),
+    ``beta`` the approach gate of (8) (``slave.approach``).
     """
 
     def __init__(self, params: KinematicParams, kin: ArmKinematics, q0=NATURAL_POSTURE,
@@ -191,7 +226,8 @@ class KinematicController:
         m = params.joint_margin
         self.limits = JointLimits(lower=JOINT_LOWER + m, upper=JOINT_UPPER - m,
                                   vmax=params.velocity_fraction * VELOCITY_LIMITS,
-                                  band=params.limit_band, gain=params.limit_gain)
+                                  band=params.limit_band, gain=params.limit_gain, brake=params.limit_brake)
+        self._v_co = ObstacleVelocity(params.obstacle_velocity_tau_s, params.obstacle_speed_max)
         self._ridx = list(RESTORATION_POINTS)
         self._parallel = ParallelSystem(kin, self.limits, params.k_p, params.w0, params.lambda_max,
                                         RESTORATION_POINTS)
@@ -217,6 +253,9 @@ class KinematicController:
         self._parallel.reset(q)
         self._x_hold = self._kin.ee_position(q)
         self._n_last = None  # last valid avoiding direction (p_cr on p_co gives none)
+        self._v_co.reset()
+        self.beta = 0.0  # approach gate of (8), slave.approach
+        self._beta_close = 0.0  # its filtered closing-speed part
         self.x_d = self._x_hold.copy()
         self.x_e = self._x_hold.copy()
         self.e_x = np.zeros(3)
@@ -262,23 +301,30 @@ class KinematicController:
         xdot_d = _ZERO3 if xdot_d is None else _vec(xdot_d, 3, "xdot_d")
         return x_d, xdot_d
 
-    def _obstacle(self, collision):
-        """(d, α, ẋ_o, l, p_cr) of (8), (20) for this tick; zeros when nothing is near."""
-        if collision is None or not collision.obstacle:
-            return NO_OBSTACLE_DISTANCE_M, 0.0, _ZERO3, 0, _ZERO3
+    def _obstacle(self, dt, collision):
+        """(d, α, n, |ẋ_o| of (8), β_near, n·v_co, l, p_cr) for this tick; zeros when
+        nothing is near. The gate β itself needs the task velocity (in the tick)."""
         p = self.params
-        d = float(collision.d)
+        if collision is None or not collision.obstacle:
+            self._v_co.update(dt, None)
+            return NO_OBSTACLE_DISTANCE_M, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3
+        d = d_meas = float(collision.d)
         if not self.avoidance:
-            return d, 0.0, _ZERO3, 0, _ZERO3
+            return d_meas, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3
         p_cr = np.asarray(collision.p_cr, dtype=float)
-        diff = p_cr - np.asarray(collision.p_co, dtype=float)
+        p_co = np.asarray(collision.p_co, dtype=float)
+        v_co = self._v_co.update(dt, p_co)
+        diff = p_cr - p_co
         nrm = math.sqrt(float(diff @ diff))
         if nrm > 1e-9:
             self._n_last = diff / nrm
+        alpha = blend_alpha(d, p.d_o, p.d_r)
         speed = avoiding_speed(d, p.d_o, p.d_c, p.v_max)
         if speed == 0.0 or self._n_last is None:
-            return d, blend_alpha(d, p.d_o, p.d_r), _ZERO3, 0, p_cr
-        return d, blend_alpha(d, p.d_o, p.d_r), speed * self._n_last, int(collision.links_above), p_cr
+            return d_meas, alpha, _ZERO3, 0.0, 0.0, 0.0, 0, p_cr
+        n = self._n_last
+        b_near = near_gate(d, p.d_s, p.d_s_band) if p.approach_gate else 1.0
+        return d_meas, alpha, n, speed, b_near, float(n @ v_co), int(collision.links_above), p_cr
 
     def step(self, dt: float, x_d, xdot_d, collision: ArmCollision | None):
         """One tick of dt [s]: target x_d [m] (None: hold the last one), feed-forward
@@ -288,32 +334,37 @@ class KinematicController:
         x_d, xdot_d = self._check(dt, x_d, xdot_d, collision)
         if x_d is not self._x_hold:
             self._x_hold = x_d.copy()
-        d, alpha, xdot_o, l, p_cr = self._obstacle(collision)
+        d, alpha, n, speed, b_near, v_obs_n, l, p_cr = self._obstacle(float(dt), collision)
         restore = self.restoration and alpha < 1.0 and self.params.k_r > 0
+        ob = (n, speed, b_near, v_obs_n, l, p_cr)
         if self.fast:
-            q_new, dq = self._step_fast(dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore)
+            q_new, dq = self._step_fast(dt, x_d, xdot_d, alpha, ob, restore)
         else:
-            q_new, dq = self._step_reference(dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore)
+            q_new, dq = self._step_reference(dt, x_d, xdot_d, alpha, ob, restore)
         self._q, self._dq = q_new, dq
-        self.x_d, self.alpha, self.d, self.xdot_o = x_d, alpha, d, xdot_o
+        self.x_d, self.alpha, self.d = x_d, alpha, d
         return q_new, dq
 
-    def _step_fast(self, dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore):
+    def _step_fast(self, dt, x_d, xdot_d, alpha, ob, restore):
         sd, sr, lim, par = self._snap_d, self._snap_r, self.limits, self._parallel
+        n, speed, b_near, v_obs_n, l, p_cr = ob
         # one compiled signature: numba types read-only arrays separately
-        x_d, xdot_d, xdot_o, p_cr = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, xdot_o, p_cr))
+        x_d, xdot_d, n, p_cr = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, n, p_cr))
         sd.update(self._q)
         sr.update(par.q)
-        (q_new, dq, qr_new, e_x, xdot_e, self.z_o, self.z_r, self.manipulability, self.damping) = tick(
-            self._q, par.q, float(dt), x_d, xdot_d, sd.J6, sd.P, sr.J6, sr.P, xdot_o, l, p_cr,
-            alpha, restore, self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax)
+        (q_new, dq, qr_new, e_x, xdot_e, self.xdot_o, self._beta_close, self.beta, self.z_o, self.z_r,
+         self.manipulability, self.damping) = tick(
+            self._q, par.q, float(dt), x_d, xdot_d, sd.J6, sd.P, sr.J6, sr.P, n, float(speed),
+            float(b_near), float(v_obs_n), float(self._beta_close), l, p_cr, alpha, restore,
+                              self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax)
         par.points, par.x_e, par.q = sr.P[:-1].copy(), sr.P[-1].copy(), qr_new
         self.x_e, self.e_x, self.xdot_e = sd.P[-1].copy(), e_x, xdot_e
         return q_new, dq
 
-    def _step_reference(self, dt, x_d, xdot_d, alpha, xdot_o, l, p_cr, restore):
+    def _step_reference(self, dt, x_d, xdot_d, alpha, ob, restore):
         """The readable numpy version of the same tick, through ArmKinematics and slave.pinv."""
         p, kin, q, lim = self.params, self._kin, self._q, self.limits
+        n, speed, b_near, v_obs_n, l, p_cr = ob
         pts = kin.joint_points(q)
         jac = kin.ee_jacobian(q)
         x_e = pts[EE_INDEX]
@@ -322,30 +373,49 @@ class KinematicController:
         sp = math.sqrt(float(xdot_e @ xdot_e))
         if sp > p.xdot_max:
             xdot_e = xdot_e * (p.xdot_max / sp)
-        jp, nproj, w, lam = damped_pinv_auto(jac, p.w0, p.lambda_max)
-        dq0 = jp @ xdot_e + nproj @ lim.push(q)
+        push = lim.push(q)
+        jp, nproj, w, lam = damped_pinv_auto(jac, p.w0, p.lambda_max)  # unclamped: diagnostics, closing speed
+        dq_task = jp @ xdot_e + nproj @ push
 
-        z_o = _ZERO7
-        if l >= 1:
+        # (8) through the approach gate (slave.approach)
+        xdot_o, j_o, b_close = _ZERO3, None, 0.0
+        if l >= 1 and speed > 0.0:
             j_o = kin.point_jacobian(q, l - 1, p_cr)  # p_cr on link l of the θ_d arm
-            z_o = reduced_null_motion(xdot_o, j_o, nproj, dq0, p.row_damping, p.row_velocity_floor)  # (17)
+            c = v_obs_n - float(n @ j_o @ dq_task)  # closing speed: obstacle in, or p_cr towards it
+            b_close = min(max(c / p.approach_speed_ref, 0.0), 1.0)
+        tau = p.approach_rise_s if b_close > self._beta_close else p.approach_release_s
+        beta_f = self._beta_close + (1.0 - math.exp(-dt / tau)) * (b_close - self._beta_close)
+        beta = max(b_near, beta_f)
+        if j_o is not None:
+            xdot_o = (beta * speed) * n
+
         if restore:  # Jacobians at θ_d before the parallel system moves the FK cache to θ_r
             j_r = np.vstack([kin.point_jacobian(q, i - 1, pts[i]) for i in self._ridx])
         self._parallel.step(dt, xdot_e, x_e)  # (11); .points = x_r(θ_r) of this tick
-        z_r = _ZERO7
+        xdot_r = None
         if restore:
             xdot_r = p.k_r * (self._parallel.points - pts[self._ridx]).reshape(-1)  # (14)
-            z_r = reduced_null_motion(xdot_r, j_r, nproj, dq0, p.row_damping, p.row_velocity_floor)  # (18)
+        zs = {"o": _ZERO7, "r": _ZERO7}
 
-        dq = dq0 + nproj @ (alpha * z_o + (1.0 - alpha) * z_r)  # (21)
-        dq = lim.admissible(q, dq)
+        def null(nw, dq0):  # α z_o (17) + (1 − α) z_r (18) on the free joints
+            z = np.zeros(N_JOINTS)
+            if j_o is not None and float(xdot_o @ xdot_o) > 0.0:
+                zs["o"] = reduced_null_motion(xdot_o, j_o, nw, dq0, p.row_damping, p.row_velocity_floor)
+                z = z + alpha * zs["o"]
+            if xdot_r is not None and float(xdot_r @ xdot_r) > 0.0:
+                zs["r"] = reduced_null_motion(xdot_r, j_r, nw, dq0, p.row_damping, p.row_velocity_floor)
+                z = z + (1.0 - alpha) * zs["r"]
+            return z
+
+        lb, ub = lim.bounds(q)
+        dq = clamped_solve(jac, xdot_e, push, lim.vmax, lb, ub, p.w0, p.lambda_max, null).dq  # (21), clamped
         q_int = q + dt * dq
         q_new = lim.clamp(q_int)
         clipped = q_new != q_int
         if clipped.any():
             dq = np.where(clipped, (q_new - q) / dt, dq)
-        self.x_e, self.e_x, self.xdot_e = x_e, e_x, xdot_e
-        self.z_o, self.z_r, self.manipulability, self.damping = z_o, z_r, w, lam
+        self.x_e, self.e_x, self.xdot_e, self.xdot_o, self.beta, self._beta_close = x_e, e_x, xdot_e, xdot_o, beta, beta_f
+        self.z_o, self.z_r, self.manipulability, self.damping = zs["o"], zs["r"], w, lam
         return q_new, dq
 
 

@@ -24,9 +24,12 @@ from common.kinematics import ArmKinematics
 
 N_JOINTS = 7
 
+VIOLATION_TOL = 1e-12  # [rad/s] as slave.joint_clamping
+
 # order of the float parameters of ``tick`` (packed once by the controller)
 PARAM_NAMES = ("k_e", "xdot_max", "k_r", "k_p", "w0", "lambda_max", "row_damping",
-               "row_velocity_floor", "limit_band", "limit_gain")
+               "row_velocity_floor", "limit_band", "limit_gain", "limit_brake",
+               "approach_speed_ref", "approach_rise_s", "approach_release_s")
 
 
 class FKSnapshot:
@@ -123,17 +126,14 @@ def _push(q, lo, hi, band, gain):
 
 
 @njit(cache=True)
-def _admissible(q, dq, lo, hi, vmax):
-    out = dq.copy()
-    ratio = 0.0
+def _bounds(q, lo, hi, brake):
+    """Position-derived velocity bounds, as ``slave.joint_clamping.position_bounds``."""
+    lb = np.empty(N_JOINTS)
+    ub = np.empty(N_JOINTS)
     for i in range(N_JOINTS):
-        if (q[i] <= lo[i] and out[i] < 0.0) or (q[i] >= hi[i] and out[i] > 0.0):
-            out[i] = 0.0
-        ratio = max(ratio, abs(out[i]) / vmax[i])
-    if ratio > 1.0:
-        for i in range(N_JOINTS):
-            out[i] /= ratio
-    return out
+        lb[i] = -brake * max(q[i] - lo[i], 0.0)
+        ub[i] = brake * max(hi[i] - q[i], 0.0)
+    return lb, ub
 
 
 @njit(cache=True)
@@ -175,15 +175,77 @@ def _reduced(vj, vv, nproj, dq0, damping, v_floor):
 
 
 @njit(cache=True)
-def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, xdot_o, l, p_cr, alpha, restore, ridx,
-         prm, lo, hi, vmax):
+def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, vv_r, a_r, damping, v_floor):
+    """Clamping with task re-solution and null-space scaling, as
+    ``slave.joint_clamping.clamped_solve`` with the null term a_o z_o + a_r z_r of (17),
+    (18) recomputed from N_W on every pass. Returns (θ̇, z_o, z_r) of the last pass."""
+    free = np.ones(N_JOINTS)
+    dq_sat = np.zeros(N_JOINTS)
+    dq = np.zeros(N_JOINTS)
+    z_o = np.zeros(N_JOINTS)
+    z_r = np.zeros(N_JOINTS)
+    jw = np.empty((3, N_JOINTS))
+    for _ in range(N_JOINTS + 1):
+        for a in range(3):
+            for j in range(N_JOINTS):
+                jw[a, j] = je[a, j] * free[j]
+        jp, nfull, _, _ = pinv3(jw, w0, lam_max)
+        for i in range(N_JOINTS):
+            for j in range(N_JOINTS):
+                nfull[i, j] *= free[j]  # N_W
+        res = xdot.copy()
+        for a in range(3):
+            s = 0.0
+            for j in range(N_JOINTS):
+                s += je[a, j] * dq_sat[j]
+            res[a] -= s
+        dq0 = dq_sat + _matvec7(jp, res) + _matvec7(nfull, push)
+        ratio = 0.0
+        for i in range(N_JOINTS):
+            ratio = max(ratio, abs(dq0[i]) / vmax[i])
+        if ratio > 1.0:  # the task alone is too fast: no null-space motion, uniform scaling
+            dq = dq0 / ratio
+        else:
+            z = np.zeros(N_JOINTS)
+            if vv_o > 0.0:
+                z_o = _reduced(vj_o, vv_o, nfull, dq0, damping, v_floor)
+                z += a_o * z_o
+            if vv_r > 0.0:
+                z_r = _reduced(vj_r, vv_r, nfull, dq0, damping, v_floor)
+                z += a_r * z_r
+            zn = _matvec7(nfull, z)
+            sc = 1.0  # null-space scaling: largest s in [0, 1] keeping every |θ̇_i| <= vmax_i
+            for i in range(N_JOINTS):
+                if zn[i] > 0.0:
+                    sc = min(sc, max(vmax[i] - dq0[i], 0.0) / zn[i])
+                elif zn[i] < 0.0:
+                    sc = min(sc, max(vmax[i] + dq0[i], 0.0) / -zn[i])
+            dq = dq0 + sc * zn
+        over = False
+        for i in range(N_JOINTS):
+            if free[i] > 0.0 and (dq[i] < lb[i] - VIOLATION_TOL or dq[i] > ub[i] + VIOLATION_TOL):
+                dq_sat[i] = min(max(dq[i], lb[i]), ub[i])
+                free[i] = 0.0
+                over = True
+        if not over:
+            break
+    return dq, z_o, z_r
+
+
+@njit(cache=True)
+def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs_n, beta_prev, l, p_cr,
+         alpha, restore, ridx, prm, lo, hi, vmax):
     """One tick of the kinematic level and of the parallel system (see the controller).
 
     Pd, Pr: rows = restoration points (joint point indices ``ridx``) then the EE, of θ_d
-    and θ_r. Returns (θ_d+, θ̇_d, θ_r+, e_x, ẋ_e, z_o, z_r, w, λ).
+    and θ_r. ndir: unit avoiding direction n, speed: |ẋ_o| of the paper's (8) [m/s],
+    beta_near: the distance part of the approach gate, v_obs_n: n · obstacle-point
+    velocity [m/s], beta_prev: the filtered closing part of the gate of the last tick.
+    Returns (θ_d+, θ̇_d, θ_r+, e_x, ẋ_e, ẋ_o, β_close filtered, β, z_o, z_r, w, λ).
     """
     k_e, xdot_max, k_r, k_p = prm[0], prm[1], prm[2], prm[3]
     w0, lam_max, damping, v_floor, band, gain = prm[4], prm[5], prm[6], prm[7], prm[8], prm[9]
+    brake, v_ref, rise, release = prm[10], prm[11], prm[12], prm[13]
     nr = ridx.shape[0]
     x_e = Pd[nr]
     e_x = x_d - x_e
@@ -192,38 +254,53 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, xdot_o, l, p_cr, alpha, resto
     if sp > xdot_max:
         xdot_e = xdot_e * (xdot_max / sp)
     je = point_jac(J6d, x_e, N_JOINTS)
-    jp, nproj, w, lam = pinv3(je, w0, lam_max)
-    dq0 = _matvec7(jp, xdot_e) + _matvec7(nproj, _push(q, lo, hi, band, gain))
+    push = _push(q, lo, hi, band, gain)
+    jp, nproj, w, lam = pinv3(je, w0, lam_max)  # unclamped: diagnostics and the closing speed
+    dq_task = _matvec7(jp, xdot_e) + _matvec7(nproj, push)
 
-    z_o = np.zeros(N_JOINTS)
-    vv_o = xdot_o[0] ** 2 + xdot_o[1] ** 2 + xdot_o[2] ** 2
-    if l >= 1 and vv_o > 0.0:
+    # (8) with the approach gate β (controller docstring)
+    xdot_o = np.zeros(3)
+    vj_o = np.zeros(N_JOINTS)
+    b_close = 0.0
+    jo = np.zeros((3, N_JOINTS))
+    if l >= 1 and speed > 0.0:
         jo = point_jac(J6d, p_cr, l)
-        z_o = _reduced(_rowvec(xdot_o, jo), vv_o, nproj, dq0, damping, v_floor)
+        nj = _rowvec(ndir, jo)
+        c_arm = 0.0
+        for j in range(N_JOINTS):
+            c_arm -= nj[j] * dq_task[j]  # p_cr moving against n closes the gap
+        b_close = min(max((v_obs_n + c_arm) / v_ref, 0.0), 1.0)
+    tau = rise if b_close > beta_prev else release
+    beta_f = beta_prev + (1.0 - math.exp(-dt / tau)) * (b_close - beta_prev)
+    beta = max(beta_near, beta_f)
+    if l >= 1 and speed > 0.0:
+        xdot_o = (beta * speed) * ndir
+        vj_o = _rowvec(xdot_o, jo)
+    vv_o = xdot_o[0] ** 2 + xdot_o[1] ** 2 + xdot_o[2] ** 2
 
-    # parallel system (11), EE closed on the θ_d EE
+    # parallel system (11), EE closed on the θ_d EE, same clamping as θ_d
     xe_r = Pr[nr]
-    jpr, nprr, _, _ = pinv3(point_jac(J6r, xe_r, N_JOINTS), w0, lam_max)
-    dqr = _matvec7(jpr, xdot_e + k_p * (x_e - xe_r)) + _matvec7(nprr, _push(qr, lo, hi, band, gain))
-    dqr = _admissible(qr, dqr, lo, hi, vmax)
+    jer = point_jac(J6r, xe_r, N_JOINTS)
+    lbr, ubr = _bounds(qr, lo, hi, brake)
+    zero7 = np.zeros(N_JOINTS)
+    dqr, _, _ = _clamped(jer, xdot_e + k_p * (x_e - xe_r), _push(qr, lo, hi, band, gain), vmax, lbr, ubr, w0, lam_max,
+                         zero7, 0.0, 0.0, zero7, 0.0, 0.0, damping, v_floor)
     qr_new = np.minimum(np.maximum(qr + dt * dqr, lo), hi)
 
-    z_r = np.zeros(N_JOINTS)
+    vj_r = np.zeros(N_JOINTS)
+    vv_r = 0.0
     if restore:
-        vj = np.zeros(N_JOINTS)
-        vv = 0.0
         for r in range(nr):
             v = k_r * (Pr[r] - Pd[r])  # (14)
-            vv += v[0] ** 2 + v[1] ** 2 + v[2] ** 2
-            vj += _rowvec(v, point_jac(J6d, Pd[r], ridx[r]))
-        if vv > 0.0:
-            z_r = _reduced(vj, vv, nproj, dq0, damping, v_floor)
+            vv_r += v[0] ** 2 + v[1] ** 2 + v[2] ** 2
+            vj_r += _rowvec(v, point_jac(J6d, Pd[r], ridx[r]))
 
-    z = alpha * z_o + (1.0 - alpha) * z_r
-    dq = _admissible(q, dq0 + _matvec7(nproj, z), lo, hi, vmax)
+    lb, ub = _bounds(q, lo, hi, brake)
+    dq, z_o, z_r = _clamped(je, xdot_e, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, alpha, vj_r, vv_r, 1.0 - alpha,
+                            damping, v_floor)  # (21) with clamping
     q_int = q + dt * dq
     q_new = np.minimum(np.maximum(q_int, lo), hi)
     for i in range(N_JOINTS):
         if q_new[i] != q_int[i]:
             dq[i] = (q_new[i] - q[i]) / dt
-    return q_new, dq, qr_new, e_x, xdot_e, z_o, z_r, w, lam
+    return q_new, dq, qr_new, e_x, xdot_e, xdot_o, beta_f, beta, z_o, z_r, w, lam

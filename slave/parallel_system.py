@@ -12,8 +12,9 @@ the EE of the parallel system is closed on the real one,
 with x_e the EE of θ_d (the kinematic level's arm). With θ_r = θ_d and no obstacle both
 systems then evolve identically (same law, same limits), so restoration stays idle.
 
-Joint limits: θ_r is kept in the same box and with the same soft null-space push as
-θ_d, so what restoration aims at is always admissible.
+Joint limits: θ_r is kept in the same box, with the same soft null-space push and the
+same clamping with task re-solution (``slave.joint_clamping``) as θ_d, so what restoration
+aims at is always admissible and, without an obstacle, θ_r = θ_d even on a limit.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import numpy as np
 
 from common.errors import ConfigError
 from common.kinematics import ArmKinematics
-from slave.pinv import damped_pinv_auto
+from slave.joint_clamping import clamped_solve, position_bounds
 
 log = logging.getLogger(__name__)
 
@@ -38,9 +39,11 @@ class JointLimits:
     ``push(q)`` is a joint velocity [rad/s] (to be projected into the null space) that
     grows linearly, ``gain`` × depth, inside a ``band`` [rad] wide strip along each limit;
     it is zero elsewhere, so away from the limits the paper's law is untouched.
-    ``admissible(q, dq)`` zeroes the velocity of joints pinned on the box and moving
-    outwards, then scales the whole vector uniformly (keeps its direction, hence the EE
-    path) so that no |dq_i| exceeds vmax_i.
+    ``bounds(q)`` is the admissible velocity interval of each joint from its position:
+    towards a limit at most ``brake`` × the remaining distance (the joint decelerates
+    onto the box); the kinematic level clamps joints to it and re-solves the task, and
+    keeps |dq_i| ≤ vmax_i by scaling (``slave.joint_clamping``). ``admissible(q, dq)`` is the older, cruder guard: zero
+    the velocity of joints pinned on the box and moving outwards, then scale uniformly.
     """
 
     lower: np.ndarray  # (7,) [rad]
@@ -48,6 +51,7 @@ class JointLimits:
     vmax: np.ndarray  # (7,) [rad/s]
     band: float  # [rad]
     gain: float  # [1/s]
+    brake: float = 20.0  # [1/s] max speed towards a limit per rad of remaining distance
 
     def __post_init__(self) -> None:
         for k in ("lower", "upper", "vmax"):
@@ -62,6 +66,8 @@ class JointLimits:
             raise ConfigError("JointLimits.vmax must be > 0")
         if self.band < 0 or self.gain < 0:
             raise ConfigError("JointLimits.band and gain must be >= 0")
+        if not self.brake > 0:
+            raise ConfigError(f"JointLimits.brake must be > 0 [1/s], got {self.brake}")
         # a band wider than half the range would push from both sides at once
         object.__setattr__(self, "band", float(min(self.band, 0.5 * float(np.min(self.upper - self.lower)))))
 
@@ -69,6 +75,9 @@ class JointLimits:
         lo = self.lower + self.band - q
         hi = q - (self.upper - self.band)
         return self.gain * (np.maximum(lo, 0.0) - np.maximum(hi, 0.0))
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return position_bounds(q, self.lower, self.upper, self.brake)
 
     def admissible(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         dq = np.where(((q <= self.lower) & (dq < 0.0)) | ((q >= self.upper) & (dq > 0.0)), 0.0, dq)
@@ -111,9 +120,8 @@ class ParallelSystem:
         jac = kin.ee_jacobian(q)
         self.points = pts[list(self._idx)]
         self.x_e = pts[-1].copy()
-        jp, nproj, _, _ = damped_pinv_auto(jac, self._w0, self._lambda_max)
         v = xdot_e + self._k_p * (x_e_real - self.x_e)
-        dq = jp @ v + nproj @ self._limits.push(q)
-        dq = self._limits.admissible(q, dq)
+        lb, ub = self._limits.bounds(q)
+        dq = clamped_solve(jac, v, self._limits.push(q), self._limits.vmax, lb, ub, self._w0, self._lambda_max).dq
         self.q = self._limits.clamp(q + dt * dq)
         return self.q

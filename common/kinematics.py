@@ -56,6 +56,7 @@ class ArmKinematics:
         lock = [full.getJointId(n) for n in full.names[1:] if n not in self.joint_names]
         self.model = pin.buildReducedModel(full, lock, pin.neutral(full))
         self.data = self.model.createData()
+        self._fk_data = self.model.createData()  # ee_position_fk's own, so it never spoils the cache
         self._jids = [self.model.getJointId(n) for n in self.joint_names]
         if self._jids != list(range(1, N_JOINTS + 1)) or self.model.nv != N_JOINTS:
             raise ConfigError(f"{arm} arm chain is not the expected serial 7-DOF chain")
@@ -108,6 +109,15 @@ class ArmKinematics:
         """(3,) end-effector position [m]."""
         self._update(_as_q(q))
         return self._points[N_JOINTS].copy()
+
+    def ee_position_fk(self, q) -> np.ndarray:
+        """(3,) end-effector position [m] by forward kinematics alone (no Jacobians, no
+        cache): the cheap call for a posture whose Jacobians are not needed, e.g. the
+        measured q at 1 kHz beside a controller that works on its reference posture."""
+        data = self._fk_data
+        pin.forwardKinematics(self.model, data, _as_q(q))
+        m7 = data.oMi[N_JOINTS]
+        return m7.rotation @ self._ee_local + m7.translation
 
     def link_pose(self, q, joint_index: int) -> tuple[np.ndarray, np.ndarray]:
         """(R (3,3), t (3,)) of the frame of the link after joint ``joint_index``

@@ -30,7 +30,7 @@ class HoldController:
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, cmd: MasterCommand | None,
              col: CollisionInfo | None, holding: bool = False) -> np.ndarray:
-        self.x_e = self._kin.ee_position(q)
+        self.x_e = self._kin.ee_position_fk(q)
         return self.kp * (self.q_d - q) - self.kd * dq
 
     def learning(self, t: float) -> Learning | None:

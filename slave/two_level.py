@@ -81,7 +81,7 @@ class TwoLevelController:
             self._started = True
         arm = self.collision_filter.step(self.dt, col.arms.get("right") if col is not None else None)
         self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, xdot_d, arm)
-        self.x_e = self.kin.ee_position(q)
+        self.x_e = self.kin.ee_position_fk(q)
         try:
             return self.dynamic.step(t, self.dt, q, dq, self.q_d, self.dq_d)
         except NonFiniteTorqueError:

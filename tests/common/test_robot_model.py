@@ -194,3 +194,13 @@ def test_masses_inertials_and_limits_match_original_urdf():
         assert (spec.lower, spec.upper, spec.effort, spec.velocity, spec.damping) == (
             float(lim.get("lower")), float(lim.get("upper")), float(lim.get("effort")),
             float(lim.get("velocity")), float(dyn.get("damping")))
+
+
+def test_ee_position_fk_equals_the_cached_path():
+    import numpy as np
+    from common.kinematics import ArmKinematics
+    kin = ArmKinematics("right")
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = rng.uniform(-1.5, 1.5, 7)
+        assert np.allclose(kin.ee_position_fk(q), kin.ee_position(q), atol=1e-12, rtol=0)

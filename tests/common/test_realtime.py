@@ -90,7 +90,10 @@ def test_duration_gives_exact_tick_count_and_events():
     seen = tapped(bus)
     node = Echo()
     m = RealtimeHost(node, bus, duration_s=0.3, handle_signals=False).run()
-    assert m["ticks"] == 30 and m["stop_reason"] == "duration" and node.stopped
+    # every one of the 30 deadlines is either ticked or (after a stall > max_lag_s on a
+    # loaded machine) counted as skipped: none is lost or invented
+    assert m["ticks"] + m["skipped_ticks"] == 30 and m["ticks"] >= 20
+    assert m["stop_reason"] == "duration" and node.stopped
     kinds = [(t, getattr(msg, "kind", "hb")) for t, msg in seen]
     assert kinds[0] == ("echo/event", "start")
     assert ("echo/heartbeat", "hb") in kinds

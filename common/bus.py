@@ -20,6 +20,8 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Callable
 
+import msgpack
+
 from common.errors import ConfigError, MessageError
 from common.messages import Message, peek_seq, type_for_topic
 
@@ -46,13 +48,14 @@ class Publisher:
         self.seq = 0
         self._lock = threading.Lock()
 
-    def publish(self, msg: Message) -> Message:
-        """Publish ``msg`` with the next seq and the bus clock; returns the stamped message."""
+    def publish(self, msg: Message) -> int:
+        """Publish ``msg`` with the next seq and the bus clock; returns the seq used."""
+        d = msg.to_dict()  # stamping the encoded dict avoids rebuilding the frozen dataclass
         with self._lock:
             self.seq += 1
-            stamped = msg.stamped(self.seq, self._clock())
-            self._send(self.topic, stamped.to_bytes())
-        return stamped
+            d["seq"], d["stamp_ns"] = self.seq, self._clock()
+            self._send(self.topic, msgpack.packb(d, use_bin_type=True))
+            return self.seq
 
 
 class Subscription:

@@ -311,10 +311,23 @@ def type_for_topic(topic: str) -> type[Message]:
 
 
 def peek_seq(data: bytes) -> tuple[int, int] | None:
-    """(seq, stamp_ns) of an encoded message without full validation, or None."""
+    """(seq, stamp_ns) of an encoded message without full validation, or None.
+
+    Our encoder writes ``v``, ``seq``, ``stamp_ns`` first (the base fields), so reading
+    the map header and three pairs is enough; any other layout falls back to a full
+    unpack. The recorder calls this for every message.
+    """
     try:
-        d = msgpack.unpackb(bytes(data), raw=False)
-        seq, stamp = d["seq"], d["stamp_ns"]
+        up = msgpack.Unpacker(raw=False)
+        up.feed(data)
+        n = up.read_map_header()
+        head = {}
+        for _ in range(min(n, 3)):
+            k = up.unpack()
+            head[k] = up.unpack()
+        if "seq" not in head or "stamp_ns" not in head:
+            head = msgpack.unpackb(bytes(data), raw=False)
+        seq, stamp = head["seq"], head["stamp_ns"]
         if isinstance(seq, int) and isinstance(stamp, int) and not isinstance(seq, bool):
             return seq, stamp
     except Exception:  # garbage: the caller treats it as unreadable

@@ -200,7 +200,8 @@ def avoiding_speed(d: float, d_o: float, d_c: float, v_max: float) -> float:
 
 def _vec(x, n: int, what: str) -> np.ndarray:
     a = np.asarray(x, dtype=float)
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
+    # a sum is non-finite iff an element is: one scalar test instead of isfinite + all at 1 kHz
+    if a.shape != (n,) or not math.isfinite(a.sum()):
         raise KinematicInputError(f"{what} must be {n} finite numbers, got {x!r}")
     return a
 

@@ -78,8 +78,15 @@ class KinectConfig:
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)  # world up hint
     floor_z: float | None = -0.924  # [m] floor height in the robot frame (robot_model.FLOOR_Z),
     # None = no floor
+    # cast one ray per ray_stride x ray_stride pixel block (its top-left pixel), the other
+    # pixels read 0 (invalid). The pipeline reads a stride-2 grid, so a node that does not
+    # publish the image itself needs only those rays: the same points at a quarter of the
+    # synthesis cost (the real sensor's image is free; ours is a simulation cost).
+    ray_stride: int = 1
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.ray_stride, int) and 1 <= self.ray_stride <= 8):
+            raise ConfigError(f"KinectConfig.ray_stride must be an integer in 1..8, got {self.ray_stride!r}")
         if self.width < 8 or self.height < 8:
             raise ConfigError(f"KinectConfig: image {self.width}x{self.height} too small (>= 8x8)")
         if not (0.0 < self.hfov_deg < 170.0 and 0.0 < self.vfov_deg < 170.0):
@@ -198,6 +205,11 @@ class SyntheticKinect:
         self.T_robot_kinect = self.config.pose()
         self._rng = np.random.default_rng(self.config.seed)
         rays_k = pixel_rays(self.intrinsics).reshape(-1, 3)
+        st = self.config.ray_stride
+        grid = np.zeros((self.intrinsics.height, self.intrinsics.width), bool)
+        grid[::st, ::st] = True
+        self._cast = np.flatnonzero(grid)  # flat indices of the pixels that get a ray
+        rays_k = rays_k[self._cast]
         norm = np.linalg.norm(rays_k, axis=1)
         # depth z = ray distance * cos(angle to the optical axis)
         self._cos = 1.0 / norm
@@ -205,8 +217,10 @@ class SyntheticKinect:
         self._vec = np.ascontiguousarray(dirs_w.reshape(-1))
         self._origin = np.ascontiguousarray(self.T_robot_kinect[:3, 3])
         n = rays_k.shape[0]
-        self._geomid = np.zeros(n, np.int32)
+        self._geomid_cast = np.zeros(n, np.int32)
         self._dist = np.zeros(n, np.float64)
+        self._geomid = np.full(grid.size, -1, np.int32)  # per pixel, -1 = no hit / not cast
+        self._z = np.zeros(grid.size)
         self._layout: tuple | None = None
         self._model: mujoco.MjModel | None = None
         self._data: mujoco.MjData | None = None
@@ -283,8 +297,10 @@ class SyntheticKinect:
         self._pose_scene(capsules, obstacles)
         n = self._dist.shape[0]
         mujoco.mj_multiRay(self._model, self._data, self._origin, self._vec, None, 1, -1,
-                           self._geomid, self._dist, None, n, self.config.z_max * 2.0)
-        z = np.where(self._geomid >= 0, self._dist * self._cos, 0.0)
+                           self._geomid_cast, self._dist, None, n, self.config.z_max * 2.0)
+        self._geomid[self._cast] = self._geomid_cast
+        z = self._z.copy()
+        z[self._cast] = np.where(self._geomid_cast >= 0, self._dist * self._cos, 0.0)
         return z.reshape(self.intrinsics.height, self.intrinsics.width)
 
     def render(self, capsules: Sequence[Capsule], obstacles: Sequence[Any] = (),

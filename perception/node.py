@@ -72,6 +72,9 @@ class PerceptionNode(Node):
         self.cfg = config or PerceptionConfig()
         self.rate_hz = self.cfg.rate_hz
         kcfg = replace(self.cfg.kinect, seed=self.cfg.kinect.seed + seed, rate_hz=self.cfg.rate_hz)
+        if not self.cfg.publish_depth and kcfg.ray_stride == 1:
+            # nobody sees the full image: cast only the rays of the pipeline's grid
+            kcfg = replace(kcfg, ray_stride=self.cfg.pipeline.stride)
         self._skeleton = skeleton
         self.kinect = SyntheticKinect(kcfg)
         self.T = self._calibrate()

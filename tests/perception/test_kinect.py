@@ -79,3 +79,21 @@ def test_bad_config_raises():
     with pytest.raises(ConfigError):
         SyntheticKinect().render([], [{"name": "x", "shape": "cone", "size": (1, 1, 1),
                                        "pos": (0, 0, 0), "quat": (1, 0, 0, 0)}])
+
+
+def test_ray_stride_casts_exactly_the_pipeline_grid():
+    import numpy as np
+    from common.kinematics import skeleton
+    from perception.kinect import KinectConfig, SyntheticKinect
+    caps = skeleton()
+    obstacles = [{"name": "b", "shape": "sphere", "size": (0.08, 0, 0), "pos": (0.7, -0.4, 0.3),
+                  "quat": (1, 0, 0, 0)}]
+    full = SyntheticKinect(KinectConfig(noise=False, quantise=False)).true_depth(caps, obstacles)
+    k2 = SyntheticKinect(KinectConfig(noise=False, quantise=False, ray_stride=2))
+    sub = k2.true_depth(caps, obstacles)
+    assert sub.shape == full.shape
+    assert np.array_equal(sub[::2, ::2], full[::2, ::2])  # the same rays, bit for bit
+    mask = np.ones_like(sub, bool)
+    mask[::2, ::2] = False
+    assert not sub[mask].any()  # the others are not cast (0 = invalid)
+    assert k2.obstacle_hits(0)[::2, ::2].any()

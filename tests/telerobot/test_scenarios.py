@@ -93,5 +93,7 @@ def test_D_restoration(source):
 
 def test_shoulder_obstacle_is_avoided():
     m = run("shoulder", "perception.source=truth")
+    off = run("shoulder", "perception.source=truth", "controller.avoidance=false")
     assert m["contacts"] == 0
     assert m["min_distance_m"] >= D_C
+    assert off["contacts"] > 0  # the obstacle really is in the upper arm's way

@@ -22,7 +22,7 @@ import json
 import logging
 import os
 import signal
-import socket
+
 import subprocess
 import sys
 import threading
@@ -35,13 +35,13 @@ import numpy as np
 
 from common.errors import ConfigError, TelerobotError
 from common.recording import Recording, read_recording
+from common.waiting import free_port
 
 log = logging.getLogger(__name__)
 
 DELAYS_MS = (0, 20, 50, 100, 200, 500)
 TOPICS = ("master/command", "perception/collision")
 SEQ_FIELD = {"master/command": "cmd_seq", "perception/collision": "collision_seq"}
-
 
 def _stats(values_ms) -> dict:
     a = np.asarray(values_ms, dtype=np.float64)
@@ -50,10 +50,8 @@ def _stats(values_ms) -> dict:
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
             "max_ms": float(a.max()), "n": int(a.size)}
 
-
 def _open(recording) -> Recording:
     return recording if isinstance(recording, Recording) else read_recording(recording)
-
 
 def latency_stats(recording) -> dict[str, dict]:
     """Per topic {p50_ms, p99_ms, max_ms, n} of log_time - publish_time (recorder receive - stamp)."""
@@ -62,7 +60,6 @@ def latency_stats(recording) -> dict[str, dict]:
     for topic, log_ns, pub_ns, _ in rec.raw():
         per.setdefault(topic, []).append((log_ns - pub_ns) / 1e6)
     return {t: _stats(v) for t, v in sorted(per.items())}
-
 
 def applied_latency(recording, topic: str = "master/command") -> dict:
     """{p50_ms, p99_ms, max_ms, n}: slave/state stamp when the slave first reports ``seq`` minus its stamp."""
@@ -80,7 +77,6 @@ def applied_latency(recording, topic: str = "master/command") -> dict:
             out.append((st.stamp_ns - stamps[s]) / 1e6)
         last = s
     return _stats(out)
-
 
 # -- sweep ------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -108,7 +104,6 @@ class Case:
     def override(self) -> str:
         return f'delay."{self.topic}"={{ms={self.ms:g}, jitter_ms={self.jitter_ms:g}, loss={self.loss:g}}}'
 
-
 def default_cases(delays_ms=DELAYS_MS, topics=TOPICS, extra: bool = True) -> list[Case]:
     """Every delay on every topic (0 ms once: the baseline), plus jitter and loss cases at 50 ms."""
     cases = [Case(topics[0], 0.0)] if 0 in delays_ms else []
@@ -117,7 +112,6 @@ def default_cases(delays_ms=DELAYS_MS, topics=TOPICS, extra: bool = True) -> lis
         if extra:
             cases += [Case(t, 50.0, jitter_ms=20.0), Case(t, 50.0, loss=0.2)]
     return cases
-
 
 def _row(case: Case, rec: Recording, metrics: dict, d_c: float, wall_s: float) -> dict:
     lat = latency_stats(rec)
@@ -137,7 +131,6 @@ def _row(case: Case, rec: Recording, metrics: dict, d_c: float, wall_s: float) -
                                (row["min_distance_m"] is None or row["min_distance_m"] >= d_c))
     return row
 
-
 def _d_c(scenario) -> float:
     kin = (scenario.section("controller").get("kinematic") or {})
     if "d_c" in kin:
@@ -147,7 +140,6 @@ def _d_c(scenario) -> float:
         return float(KinematicParams().d_c)
     except Exception:  # the kinematic level's defaults not importable: the paper's 0.10 m
         return 0.10
-
 
 def run_inprocess(scenario, case: Case, out_dir: Path) -> dict:
     from telerobot import metrics as metrics_mod
@@ -162,13 +154,6 @@ def run_inprocess(scenario, case: Case, out_dir: Path) -> dict:
     slave = res.node_stats.get("slave", {}).get("metrics", {})
     m["contacts"] = slave.get("contacts", m.get("contacts"))
     return _row(case, rec, m, _d_c(sc), wall)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def run_realtime(scenario, case: Case, out_dir: Path, *, duration_s: float | None = None) -> dict:
     """The same case with one OS process per node over Zenoh on loopback, wall-clock paced.
@@ -188,7 +173,7 @@ def run_realtime(scenario, case: Case, out_dir: Path, *, duration_s: float | Non
     sc = scenario.with_overrides([case.override()])
     dur = float(duration_s or sc.duration_s)
     out_dir.mkdir(parents=True, exist_ok=True)
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     peer = ["--listen", "tcp/127.0.0.1:0", "--connect", ep]
     sets = [a for o in sc.overrides for a in ("--set", o)]
@@ -251,7 +236,6 @@ def run_realtime(scenario, case: Case, out_dir: Path, *, duration_s: float | Non
         pass
     return _row(case, rec, m, _d_c(sc), wall)
 
-
 def sweep(scenario, cases: list[Case], out_dir: str | os.PathLike, *, realtime: bool = False,
           duration_s: float | None = None, progress: Callable[[int, int, Case], None] | None = None) -> list[dict]:
     out = Path(out_dir)
@@ -264,7 +248,6 @@ def sweep(scenario, cases: list[Case], out_dir: str | os.PathLike, *, realtime: 
         rows.append(run_realtime(scenario, case, sub, duration_s=duration_s) if realtime
                     else run_inprocess(scenario, case, sub))
     return rows
-
 
 # -- report -----------------------------------------------------------------------------
 def failure_delays(rows: list[dict]) -> dict[str, dict]:
@@ -282,12 +265,10 @@ def failure_delays(rows: list[dict]) -> dict[str, dict]:
         out[t] = {"first_contact_ms": contact, "first_below_d_c_ms": close}
     return out
 
-
 def _f(v, scale=1.0, fmt="{:.1f}") -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "–"
     return fmt.format(v * scale)
-
 
 def write_report(rows: list[dict], out_dir: str | os.PathLike, *, scenario_name: str, realtime: bool) -> Path:
     out = Path(out_dir)
@@ -322,7 +303,6 @@ def write_report(rows: list[dict], out_dir: str | os.PathLike, *, scenario_name:
     except ImportError:
         log.warning("matplotlib not installed: no latency.png")
     return md
-
 
 def _plot(rows: list[dict], path: Path) -> None:
     import matplotlib
@@ -362,7 +342,6 @@ def _plot(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
-
 # -- loopback probe -----------------------------------------------------------------------
 _PROBE_PUBLISHER = """
 import sys, time
@@ -383,7 +362,6 @@ for k in range(n):
 bus.close()
 """
 
-
 def probe_loopback(out_path: str | os.PathLike, *, n: int = 2000, rate_hz: float = 100.0,
                    rt_priority: int | None = None) -> dict:
     """One-way latency over Zenoh loopback with nothing injected: a publisher process sends
@@ -394,7 +372,7 @@ def probe_loopback(out_path: str | os.PathLike, *, n: int = 2000, rate_hz: float
     from common.recording import RecordingWriter
     from common.zenoh_bus import open_bus
 
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     if rt_priority is not None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))

@@ -6,7 +6,6 @@ Loss fractions use a fixed seed, so the counts are deterministic for a given arr
 """
 from __future__ import annotations
 
-import socket
 import time
 
 import numpy as np
@@ -19,22 +18,9 @@ from common.inproc_bus import InProcessBus, LinkSpec
 from common.messages import Event, peek_seq
 from common.netconfig import NetConfig
 from common.zenoh_bus import open_bus
+from common.waiting import free_port, wait_until
 
 TOPIC = "master/event"  # any decodable topic; Event is cheap
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(pred, timeout_s: float = 10.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.002)
 
 
 class Timed(Subscription):

@@ -10,7 +10,6 @@ import argparse
 import json
 import signal
 import logging
-import socket
 import subprocess
 import sys
 import time
@@ -22,23 +21,10 @@ from common.errors import BusError, ConfigError
 from common.messages import Event, MasterCommand, SlaveState
 from common.netconfig import NetConfig, add_connection_args, validate_endpoint
 from common.zenoh_bus import ZenohBus, open_bus
+from common.waiting import free_port, wait_until
 
 log = logging.getLogger(__name__)
 PY = sys.executable
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(pred, timeout_s: float = 10.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.005)
 
 
 def server_conf(port: int, robot: str = "baxter") -> NetConfig:

@@ -11,7 +11,6 @@ import os
 import pty
 import select
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -26,17 +25,12 @@ from common.messages import SlaveState
 from common.netconfig import NetConfig
 from common.zenoh_bus import ZenohBus
 from master.mapping import WorkspaceMapping
+from common.waiting import free_port
 
 PY = sys.executable
 X_E = np.array([0.6, -0.4, 0.2])  # [m] where the fake slave says the end effector is
 STEP_MM = 4.0
 SETTLE_TOL = 2e-5  # [m] the jog filter settles to 1e-6 of a step in ~1.5 s
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Master:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -28,27 +27,11 @@ from common.netconfig import NetConfig
 from common.recorder import Recorder
 from common.recording import read_recording
 from common.zenoh_bus import open_bus
+from common.waiting import free_port, wait_until
 
 PY = sys.executable
 TIMEOUT_S = 0.2  # [s] slave.command_timeout_s = slave.perception_timeout_s (defaults)
 DELIVERY_S = 0.02  # [s] allowance for delivery of the last input + the slave tick that took it
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(pred, timeout_s: float = 30.0, what: str = "condition", procs=()) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        for p in procs:
-            if p.poll() is not None:
-                raise AssertionError(f"process {p.args} exited with {p.returncode} while waiting for {what}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
 
 
 class Procs:

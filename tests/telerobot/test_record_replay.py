@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,6 +20,7 @@ import pytest
 
 from common.errors import RecordingError
 from common.recording import read_recording
+from common.waiting import free_port
 
 PY = sys.executable
 HERE = Path(__file__).resolve()
@@ -105,11 +105,6 @@ def listen_main(a) -> int:
 
 
 # ============================================================================ helpers (test side)
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def wait_for(cond, timeout: float, what: str, poll: float = 0.02):
     deadline = time.monotonic() + timeout

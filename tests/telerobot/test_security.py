@@ -11,7 +11,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import stat
 import subprocess
 import sys
@@ -25,26 +24,10 @@ from common.messages import ArmCollision, CollisionInfo, MasterCommand, SlaveSta
 from common.netconfig import NetConfig
 from common.security import ROLES, access_control, certificate_cn, make_certs, secure_settings, tls_endpoint
 from common.zenoh_bus import open_bus
+from common.waiting import free_port, wait_until
 
 PY = sys.executable
 FORGED_SEQ = 10**6
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(pred, timeout_s: float = 30.0, what: str = "condition", procs=()) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        for p in procs:
-            if p.poll() is not None:
-                raise AssertionError(f"{p.args} exited with {p.returncode} while waiting for {what}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
 
 
 @pytest.fixture(scope="module")

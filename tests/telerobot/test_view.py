@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,18 +24,13 @@ import pytest
 from common.messages import ArmCollision, CollisionInfo, MasterCommand, Obstacle, SlaveState, WorldState
 from common.netconfig import NetConfig
 from common.robot_model import LEFT_NATURAL_POSTURE, NATURAL_POSTURE
+from common.waiting import free_port
 
 PY = sys.executable
 Q_A = np.array(NATURAL_POSTURE)
 Q_B = Q_A + np.array([1.2, 1.3, 0.0, -1.44, 0.0, 0.0, 0.0])  # swing out and stretch: a different silhouette
 X_D = np.array([0.75, -0.55, 0.1])
 BALL = Obstacle(name="ball", shape="sphere", size=np.array([0.08, 0.0, 0.0]), pos=np.array([0.85, -0.05, 0.25]))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for(cond, timeout: float, what: str, poll: float = 0.05):

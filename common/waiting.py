@@ -1,0 +1,28 @@
+"""Waiting on conditions, not sleeps (tests, the launcher): and a free loopback port."""
+from __future__ import annotations
+
+import socket
+import time
+from typing import Callable, Iterable
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nobody listens on right now (for private loopback endpoints)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def wait_until(pred: Callable[[], object], timeout_s: float = 30.0, what: str = "condition",
+               procs: Iterable = (), interval_s: float = 0.005) -> None:
+    """Poll ``pred`` until it is true; TimeoutError after ``timeout_s`` [s], RuntimeError
+    as soon as one of ``procs`` (subprocess.Popen) has exited."""
+    procs = tuple(procs)
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        for p in procs:
+            if p.poll() is not None:
+                raise RuntimeError(f"process {p.args} exited with {p.returncode} while waiting for {what}")
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(interval_s)

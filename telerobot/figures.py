@@ -45,12 +45,18 @@ def joint_tracking(st: dict, out: Path) -> Path:
     return _save(fig, out / "joint_tracking.png")
 
 
-def joint_errors(st: dict, out: Path) -> Path:
+def _per_joint(t: np.ndarray, y: np.ndarray, ylabel: str, title: str):
+    """One line per joint against time; returns (fig, ax) for extra lines, unsaved."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4))
     for i in range(7):
-        ax.plot(st["t"], st["e_theta"][:, i], lw=1.0, label=JOINTS[i])
-    ax.set(xlabel="t [s]", ylabel="e_θ [rad]", title="Joint errors e_θ = θ − θ_d")
+        ax.plot(t, y[:, i], lw=1.0, label=JOINTS[i])
+    ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
+    return fig, ax
+
+
+def joint_errors(st: dict, out: Path) -> Path:
+    fig, ax = _per_joint(st["t"], st["e_theta"], "e_θ [rad]", "Joint errors e_θ = θ − θ_d")
     ax.legend(ncol=7, fontsize=8)
     return _save(fig, out / "joint_errors.png")
 
@@ -59,37 +65,24 @@ def envelope(st: dict, out: Path) -> Path | None:
     rho = st["rho"]
     if not (rho > 0).all(axis=1).any():
         return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4))
-    t = st["t"]
-    for i in range(7):
-        ax.plot(t, st["e_theta"][:, i], lw=1.0, label=JOINTS[i])
-    env = rho.min(axis=1)  # the tightest joint envelope; joints whose e(0) widened rho0 sit inside theirs
-    ax.plot(t, env, "k--", lw=1.2, label="±ρ(t)")
-    ax.plot(t, -env, "k--", lw=1.2)
     ratio = np.max(np.abs(st["e_theta"]) / np.where(rho > 0, rho, np.inf), axis=1)
-    ax.set(xlabel="t [s]", ylabel="e_θ [rad]",
-           title=f"Errors inside the prescribed envelope (max |e|/ρ = {ratio.max():.3f})")
+    fig, ax = _per_joint(st["t"], st["e_theta"], "e_θ [rad]",
+                         f"Errors inside the prescribed envelope (max |e|/ρ = {ratio.max():.3f})")
+    env = rho.min(axis=1)  # the tightest joint envelope; joints whose e(0) widened rho0 sit inside theirs
+    ax.plot(st["t"], env, "k--", lw=1.2, label="±ρ(t)")
+    ax.plot(st["t"], -env, "k--", lw=1.2)
     ax.legend(ncol=8, fontsize=8)
     return _save(fig, out / "envelope.png")
 
 
 def tau_nn(lr: dict, out: Path) -> Path:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for i in range(7):
-        ax.plot(lr["t"], lr["tau_nn"][:, i], lw=1.0, label=JOINTS[i])
-    ax.set(xlabel="t [s]", ylabel="T_NN [N·m]", title="Compensation torque T_NN of the neural networks")
+    fig, ax = _per_joint(lr["t"], lr["tau_nn"], "T_NN [N·m]", "Compensation torque T_NN of the neural networks")
     ax.legend(ncol=7, fontsize=8)
     return _save(fig, out / "tau_nn.png")
 
 
 def w_g_norms(lr: dict, out: Path) -> Path:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for i in range(7):
-        ax.plot(lr["t"], lr["w_g_col_norms"][:, i], lw=1.0, label=JOINTS[i])
-    ax.set(xlabel="t [s]", ylabel="‖Ŵ_G,i‖", title="Norm of each column of Ŵ_G (one per row of Ĝ)")
+    fig, ax = _per_joint(lr["t"], lr["w_g_col_norms"], "‖Ŵ_G,i‖", "Norm of each column of Ŵ_G (one per row of Ĝ)")
     ax.legend(ncol=7, fontsize=8)
     return _save(fig, out / "w_g_norms.png")
 

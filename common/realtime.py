@@ -164,7 +164,7 @@ class RealtimeHost:
                 self.stop_reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else "error"
             if started and not isinstance(exc, KeyboardInterrupt):
                 log.exception("%s: stopped by an error", node.name)
-                self._try(lambda: self.host.publish([node.event("error", type(exc).__name__, str(exc)[:4096])]))
+                self._try(lambda e=exc: self.host.publish([node.event("error", type(e).__name__, str(e)[:4096])]))
             raise
         finally:
             self._t_end = time.monotonic_ns()

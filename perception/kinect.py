@@ -23,7 +23,7 @@ Sensor model (Kinect v1):
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
 import mujoco

@@ -15,8 +15,8 @@ from typing import Sequence
 import numpy as np
 
 from common.errors import ConfigError
-from perception.collision_points import (ArmCollisionEstimate, CollisionConfig,
-                                         CollisionPointFinder, N_SEGMENTS)
+from perception.collision_points import (CollisionConfig,
+                                         CollisionPointFinder)
 from perception.kinect import Intrinsics, pixel_rays
 from perception.obstacle_completion import CompletionConfig, ObstacleCompleter
 from perception.self_identification import SelfIdConfig, SelfIdentifier

@@ -14,7 +14,7 @@ import logging
 import numpy as np
 
 from common.config import digest, from_dict
-from common.messages import (NO_OBSTACLE_DISTANCE_M, ArmCollision, CollisionInfo, Learning, MasterCommand,
+from common.messages import (NO_OBSTACLE_DISTANCE_M, ArmCollision, CollisionInfo, MasterCommand,
                              Obstacle, SlaveState, WorldState)
 from common.node import Inbox, Node, Outbox, Sub
 from common.robot_model import NATURAL_POSTURE

@@ -70,5 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def run_command(name: str, argv: list[str] | None = None) -> int:
+    """``python -m telerobot.cmd_<name> ARGS`` behaves exactly like ``telerobot <name> ARGS``."""
+    return main([name, *(sys.argv[1:] if argv is None else argv)])
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

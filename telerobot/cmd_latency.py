@@ -108,8 +108,8 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from telerobot.cmd_record import standalone_main
-    return standalone_main(register, "latency", argv)
+    from telerobot.cli import run_command
+    return run_command("latency", argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,7 @@ import logging
 import os
 import sys
 
-from common.errors import ConfigError, TelerobotError
+from common.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -201,25 +201,9 @@ def run_match(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Standalone entry (`python -m telerobot.cmd_master`), same behaviour as `telerobot master`."""
-    parser = argparse.ArgumentParser(prog="telerobot master", description=DESCRIPTION,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
-                        format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return int(run(args) or 0)
-    except ConfigError as exc:
-        print(f"telerobot master: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("telerobot master: interrupted", file=sys.stderr)
-        return 130
-    except TelerobotError as exc:
-        print(f"telerobot master: error: {exc}", file=sys.stderr)
-        return 1
+    """`python -m telerobot.cmd_master ARGS`, the same as `telerobot master ARGS`."""
+    from telerobot.cli import run_command
+    return run_command("master", argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

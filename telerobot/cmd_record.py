@@ -5,7 +5,6 @@ gaps; a SIGKILL leaves a file readable up to its last chunk (at most ~1 s lost).
 """
 from __future__ import annotations
 
-import argparse
 import logging
 import json
 import os
@@ -14,7 +13,7 @@ import sys
 import threading
 import time
 
-from common.errors import ConfigError, TelerobotError
+from common.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -93,28 +92,9 @@ def run(args) -> int:
     return 0
 
 
-def standalone_main(register_fn, name: str, argv: list[str] | None = None) -> int:
-    """Run one command without telerobot.cli (module entry points, tests)."""
-    parser = argparse.ArgumentParser(prog="telerobot")
-    parser.add_argument("-v", "--verbose", action="count", default=0)
-    register_fn(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args([name, *(sys.argv[1:] if argv is None else argv)])
-    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
-                        format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return int(args.func(args) or 0)
-    except ConfigError as exc:  # bad flag values: a usage error, as in telerobot.cli
-        parser.exit(2, f"telerobot {name}: error: {exc}\n")
-    except KeyboardInterrupt:
-        print(f"telerobot {name}: interrupted", file=sys.stderr)
-        return 130
-    except TelerobotError as exc:
-        print(f"telerobot {name}: error: {exc}", file=sys.stderr)
-        return 1
-
-
 def main(argv: list[str] | None = None) -> int:
-    return standalone_main(register, "record", argv)
+    from telerobot.cli import run_command
+    return run_command("record", argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -113,8 +113,8 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from telerobot.cmd_record import standalone_main
-    return standalone_main(register, "view", argv)
+    from telerobot.cli import run_command
+    return run_command("view", argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

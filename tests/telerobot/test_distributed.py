@@ -14,7 +14,6 @@ fired at the first tick past the deadline. The raw reaction time is printed.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys

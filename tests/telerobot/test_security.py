@@ -8,7 +8,6 @@ has arrived, anything sent before it on that link would have too.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import stat

@@ -217,7 +217,9 @@ def test_quick_suite_B_D(tmp_path, capsys):
 
 def test_ctrl_c_stops_the_pool_and_writes_what_finished(tmp_path):
     # the process group gets SIGINT, as from a terminal; the workers ignore it, the parent stops them
-    code = ("import argparse, sys\n"
+    # a shell's background job inherits SIGINT ignored; a terminal's foreground job does not
+    code = ("import argparse, signal, sys\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
             "from telerobot import cmd_experiments\n"
             "p = argparse.ArgumentParser(prog='telerobot')\n"
             "cmd_experiments.register(p.add_subparsers(dest='command'))\n"

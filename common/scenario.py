@@ -161,7 +161,9 @@ def _defaults() -> dict:
 def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     """A built-in by name, or a TOML file by path, merged over the defaults."""
     p = Path(name_or_path)
-    if name_or_path.endswith(".toml") or p.exists():
+    # a path when it looks like one (or is a file here); a bare name is a built-in even if
+    # a folder of that name (an earlier --out, say) happens to be in the working directory
+    if name_or_path.endswith(".toml") or "/" in name_or_path or p.is_file():
         if not p.is_file():
             raise ScenarioError(f"scenario file {name_or_path!r} not found")
         text, source = p.read_text(), str(p)

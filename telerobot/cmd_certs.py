@@ -20,6 +20,8 @@ Example:  telerobot certs ~/.telerobot/certs
           telerobot master --secure ~/.telerobot/certs --connect tcp/<slave>:7447 --input ellipse
 """
 
+from common.errors import TelerobotError
+
 
 def register(subparsers) -> None:
     from common.security import ROLES
@@ -42,7 +44,10 @@ def run(args) -> int:
     from common.security import certificate_cn, make_certs
 
     roles = [r.strip() for r in args.roles.split(",") if r.strip()]
-    made = make_certs(args.dir, roles, days=args.days, sans=args.san, force=args.force, backend=args.backend)
+    try:
+        made = make_certs(args.dir, roles, days=args.days, sans=args.san, force=args.force, backend=args.backend)
+    except OSError as exc:  # a folder we cannot create or write: say where, no traceback
+        raise TelerobotError(f"cannot write certificates to {args.dir!r}: {exc.strerror or exc}") from None
     for role, path in made.items():
         print(f"{role:<11} {path}  CN={certificate_cn(path)}")
     print(f"CA          {made[roles[0]].parent / 'ca.pem'}  (keys are 0600; keep ca.key private)")

@@ -44,3 +44,9 @@ def test_unknown_scenario_lists_builtins(tmp_path):
     good.write_text('duration_s = 1.5\n[controller]\nmode = "hold"\n')
     sc = scenario.load(str(good))
     assert sc.name == "mine" and sc.duration_s == 1.5 and sc.tree["slave"]["rate_hz"] == 1000.0
+
+
+def test_a_folder_named_like_a_builtin_does_not_shadow_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "idle").mkdir()  # e.g. an earlier `telerobot run idle --out idle`
+    assert scenario.load("idle").source == "builtin:idle"

@@ -81,7 +81,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment(
         "B", "B", "Tracking performance (paper V-B, Fig. 16)", "tracking", "controller.error_transform",
         "error transformation", "transform",
-        (Measure("overshoot_rad", "overshoot max|e_i| [rad]", LOWER),
+        (Measure("overshoot_rad", "overshoot (swing of e_i past zero) [rad]", LOWER),
          Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
          Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
          Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1")),
@@ -92,7 +92,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment(
         "B-payload", "B", "Tracking with an unknown 1.3 kg payload and no neural learning",
         "tracking", "controller.error_transform", "error transformation", "transform",
-        (Measure("overshoot_rad", "overshoot max|e_i| [rad]", LOWER),
+        (Measure("overshoot_rad", "overshoot (swing of e_i past zero) [rad]", LOWER),
          Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
          Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
          Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1")),

@@ -127,7 +127,7 @@ def test_markdown_table_escapes_pipes_and_marks_targets():
     n_cols = lines[0].count(" | ") + 1
     for line in lines[2:]:  # a '|' inside a measure name must not add a column
         assert line.replace("\\|", "").count("|") == n_cols + 1, line
-    assert "| B | error transformation | overshoot max\\|e_i\\| [rad] | 0.03 | 0.09 | yes (with) |  |" in table
+    assert "| B | error transformation | overshoot (swing of e_i past zero) [rad] | 0.03 | 0.09 | yes (with) |  |" in table
     assert "∞ (never)" in table and "0 ✓" in table and "< 1 ✓" in table
     assert "better" in ex.verdict(rows) and "targets met 2/2" in ex.verdict(rows)
 

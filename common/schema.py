@@ -58,6 +58,17 @@ def _range_check(v: float, lo: float | None, hi: float | None) -> None:
         raise _Invalid("out of range", f"{v!r} not in [{lo}, {hi}]")
 
 
+def _number_schema(kind: str, lo: float | None, hi: float | None, desc: str = "") -> dict:
+    sch: dict = {"type": kind}
+    if lo is not None:
+        sch["minimum"] = lo
+    if hi is not None:
+        sch["maximum"] = hi
+    if desc:
+        sch["description"] = desc
+    return sch
+
+
 def f64(lo: float | None = None, hi: float | None = None, desc: str = "") -> Spec:
     """A finite float, optionally within [lo, hi]."""
 
@@ -66,14 +77,7 @@ def f64(lo: float | None = None, hi: float | None = None, desc: str = "") -> Spe
         _range_check(v, lo, hi)
         return v
 
-    sch: dict = {"type": "number"}
-    if lo is not None:
-        sch["minimum"] = lo
-    if hi is not None:
-        sch["maximum"] = hi
-    if desc:
-        sch["description"] = desc
-    return Spec(decode, float, sch)
+    return Spec(decode, float, _number_schema("number", lo, hi, desc))
 
 
 def i64(lo: int | None = 0, hi: int | None = 2**63 - 1, desc: str = "") -> Spec:
@@ -86,14 +90,7 @@ def i64(lo: int | None = 0, hi: int | None = 2**63 - 1, desc: str = "") -> Spec:
             raise _Invalid("out of range", f"{x} not in [{lo}, {hi}]")
         return x
 
-    sch: dict = {"type": "integer"}
-    if lo is not None:
-        sch["minimum"] = lo
-    if hi is not None:
-        sch["maximum"] = hi
-    if desc:
-        sch["description"] = desc
-    return Spec(decode, int, sch)
+    return Spec(decode, int, _number_schema("integer", lo, hi, desc))
 
 
 def boolean(desc: str = "") -> Spec:
@@ -180,11 +177,7 @@ def vec(n: int, lo: float | None = None, hi: float | None = None, desc: str = ""
         a.flags.writeable = False
         return a
 
-    item: dict = {"type": "number"}
-    if lo is not None:
-        item["minimum"] = lo
-    if hi is not None:
-        item["maximum"] = hi
+    item = _number_schema("number", lo, hi)
     sch = {"type": "array", "items": item, "minItems": n, "maxItems": n}
     if desc:
         sch["description"] = desc
@@ -208,11 +201,7 @@ def mat(cols: int, max_rows: int = 100_000, lo: float | None = None, hi: float |
         a = _float_array(x, f"rows of {cols} numbers")
         return _finite_ro(a, lo, hi)
 
-    item: dict = {"type": "number"}
-    if lo is not None:
-        item["minimum"] = lo
-    if hi is not None:
-        item["maximum"] = hi
+    item = _number_schema("number", lo, hi)
     row = {"type": "array", "items": item, "minItems": cols, "maxItems": cols}
     sch = {"type": "array", "items": row, "maxItems": max_rows}
     if desc:
@@ -237,11 +226,7 @@ def ivec(max_len: int = 100_000, lo: int | None = None, hi: int | None = None, d
         a.flags.writeable = False
         return a
 
-    item: dict = {"type": "integer"}
-    if lo is not None:
-        item["minimum"] = lo
-    if hi is not None:
-        item["maximum"] = hi
+    item = _number_schema("integer", lo, hi)
     sch = {"type": "array", "items": item, "maxItems": max_len}
     if desc:
         sch["description"] = desc

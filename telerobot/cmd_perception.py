@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from common.errors import TelerobotError
 
 DESCRIPTION = """\
 Run the perception node as a real-time process: reads world/state (ground truth for the
@@ -33,12 +32,9 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from telerobot.cmd_slave import load_scenario, serve_node
 
+    from perception.node import PerceptionNode
+
     sc = load_scenario(args)
-    try:
-        from perception.node import PerceptionNode
-    except ImportError as exc:
-        raise TelerobotError(f"the perception node is not available in this build ({exc}); "
-                             "run the slave with --set perception.source=truth instead") from None
     return serve_node(PerceptionNode.from_scenario(sc), args, sc, name="perception")
 
 

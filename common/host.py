@@ -13,7 +13,7 @@ from collections import Counter
 
 from common.bus import Bus, Publisher
 from common.errors import MessageError
-from common.messages import Event, Heartbeat, Message
+from common.messages import Heartbeat, Message
 from common.node import Inbox, Node, Outbox
 
 log = logging.getLogger(__name__)
@@ -106,4 +106,4 @@ class NodeHost:
         }
 
 
-__all__ = ["NodeHost", "Event", "package_version"]
+__all__ = ["NodeHost", "package_version"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from common.config import from_dict, require
+from common.config import require
 from common.errors import ConfigError
 from slave.obstacles import ObstaclePath, ObstacleSpec
 
@@ -127,4 +127,4 @@ def obstacles_from_list(items: Any) -> tuple[ObstacleSpec, ...]:
     return specs
 
 
-__all__ = ["SlaveConfig", "ControllerConfig", "SimSection", "obstacles_from_list", "from_dict"]
+__all__ = ["SlaveConfig", "ControllerConfig", "SimSection", "obstacles_from_list"]

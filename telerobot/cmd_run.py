@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 
 from common import scenario as scenarios
-from common.errors import ConfigError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,9 +50,6 @@ def main(args: argparse.Namespace) -> int:
         if show:
             sys.stderr.write("\n")
     metrics = finish_run(result, figures=not args.no_figures)
-    print(json.dumps({k: metrics[k] for k in metrics if k not in ("messages", "seq_gaps")}, indent=None)[:2000])
+    print(json.dumps({k: v for k, v in metrics.items() if k not in ("messages", "seq_gaps")}))
     print(f"wrote {result.recording} and {out / 'metrics.json'}")
     return 0
-
-
-__all__ = ["register", "main", "ConfigError"]

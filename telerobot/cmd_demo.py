@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -57,6 +58,11 @@ def main(args: argparse.Namespace) -> int:
     from telerobot.launcher import ChildFailed, Launcher, free_port, wait_port
 
     sc = scenarios.load(args.scenario, args.overrides)  # ConfigError -> exit 2 before anything starts
+
+    def terminate(signum, _frame):  # SIGTERM (kill, a supervisor, a CI timeout) stops like Ctrl-C
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
     if sc.section("master").get("input", "none") in ("none", "keyboard"):
         raise ConfigError(f"scenario {args.scenario!r} needs a scripted [master] input for the demo")
     stamp = time.strftime("%Y%m%d-%H%M%S")

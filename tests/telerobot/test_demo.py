@@ -1,0 +1,68 @@
+"""`telerobot demo`: real processes over Zenoh on loopback, start to finish and interrupted."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from common.recording import read_recording
+from common.waiting import free_port, wait_until
+
+
+
+def _children_left(port: int) -> list[str]:
+    """The demo's children: every one of them names the demo's router endpoint."""
+    out = subprocess.run(["ps", "-ww", "-eo", "pid,stat,args"], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines()
+            if f"127.0.0.1:{port}" in line and "telerobot.cli" in line and " Z" not in line]
+
+
+def _demo(out, port, *extra):
+    return subprocess.Popen([sys.executable, "-m", "telerobot.cli", "demo", "--out", str(out), "--no-view", "-q",
+                             "--port", str(port), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+def test_demo_runs_to_completion_and_reports(tmp_path):
+    port = free_port()
+    proc = _demo(tmp_path, port, "--set", "duration_s=4")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    assert "telerobot demo summary (complete)" in out
+    for row in ("contacts (sim steps)", "envelope violations", "latency master/command", "seq gaps"):
+        assert row in out, row
+    recs = list(tmp_path.glob("demo-*.mcap"))
+    assert len(recs) == 1
+    rec = read_recording(recs[0])
+    topics = set(rec.topics())
+    assert {"master/command", "perception/collision", "slave/state", "world/state"} <= topics
+    report = recs[0].with_suffix("")
+    assert (report / "report.md").is_file() and (report / "metrics.json").is_file()
+    assert not _children_left(port)
+
+
+def test_sigterm_stops_every_child_and_keeps_the_recording(tmp_path):
+    port = free_port()
+    proc = _demo(tmp_path, port, "--set", "duration_s=60")
+    wait_until(lambda: len(_children_left(port)) >= 4 or proc.poll() is not None, timeout_s=240,
+               what="the demo's processes")
+    assert len(_children_left(port)) >= 4  # router, recorder, slave, perception (master once up)
+    try:
+        # the slave is up once the recorder has written its first chunks of slave/state
+        wait_until(lambda: any(p.stat().st_size > 200_000 for p in tmp_path.glob("demo-*.mcap")),
+                   timeout_s=240, what="the demo to record", procs=(proc,))
+        os.kill(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err[-3000:]
+    assert "telerobot demo summary (interrupted)" in out
+    rec = read_recording(next(tmp_path.glob("demo-*.mcap")))
+    assert rec.complete and rec.counts["slave/state"] > 0
+    deadline = time.monotonic() + 10
+    while _children_left(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _children_left(port)

@@ -12,6 +12,8 @@ with the recorded ones.
 from __future__ import annotations
 
 import logging
+import queue
+import sys
 import threading
 import time
 from collections import Counter
@@ -44,6 +46,10 @@ def _chunks_match(pat: list[str], top: list[str]) -> bool:
         import fnmatch
         return fnmatch.fnmatchcase(top[0], head.replace("$*", "*")) and _chunks_match(pat[1:], top[1:])
     return False
+
+
+READ_AHEAD = 20_000  # messages decoded ahead of the sender (~15 MB of slave/state)
+_END = object()
 
 
 def topic_matches(pattern: str, topic: str) -> bool:
@@ -158,11 +164,47 @@ class Replayer:
             self.progress(self.span_s, self.span_s, st.total, False)
         return st
 
+    def _read_ahead(self, q: "queue.Queue", stop: threading.Event) -> None:
+        """Reader thread: decompress and parse the file ahead of the sender."""
+        try:
+            for item in self.rec.raw(self.topics):
+                while not stop.is_set():
+                    try:
+                        q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+        finally:
+            q.put(_END)
+
+    def _messages(self):
+        """The recording's messages, read by a second thread so that decompressing a chunk
+        (several ms for 512 kB) never delays a message that is due: reading inline made
+        every message after a chunk boundary late by that much."""
+        q: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
+        stop = threading.Event()
+        reader = threading.Thread(target=self._read_ahead, args=(q, stop), name="replay-reader", daemon=True)
+        old_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(old_interval, 0.0005))  # the sender gets the GIL back within 0.5 ms
+        reader.start()
+        try:
+            while True:
+                item = q.get()
+                if item is _END:
+                    return
+                yield item
+        finally:
+            stop.set()
+            reader.join(timeout=5.0)
+            sys.setswitchinterval(old_interval)
+
     def _one_pass(self) -> None:
         rate, clock, st = self.config.rate, self._clock, self.stats
         base: int | None = None  # wall time [ns] at which log time t0 is due
         next_progress = 0
-        for topic, log_ns, _pub_ns, data in self.rec.raw(self.topics):
+        for topic, log_ns, _pub_ns, data in self._messages():
             if log_ns < self.t0:
                 continue
             if self.t1 is not None and log_ns > self.t1:

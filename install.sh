@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 
 PY=${PYTHON:-python3}
-DEBS=(libegl1 libgl1 libglx-mesa0 libegl-mesa0 xvfb iproute2)
+DEBS=(libegl1 libgl1 libglx-mesa0 libegl-mesa0 xvfb iproute2 procps)
 
 missing=()
 if command -v dpkg-query >/dev/null 2>&1; then

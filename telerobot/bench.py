@@ -62,7 +62,7 @@ def bench_slave_tick(repeats: int = 2000) -> dict:
     return {"slave_tick_us": _median_us(tick, repeats, warmup=200)}
 
 
-def bench_kinematic(repeats: int = 2000) -> dict:
+def bench_kinematic() -> dict:
     from slave.kinematic_controller import bench_kinematic_tick_us
     return {"kinematic_tick_us": bench_kinematic_tick_us()}
 
@@ -97,8 +97,5 @@ def run(names: list[str] | None = None, progress: Callable[[str], None] | None =
     for name in names or list(WORKLOADS):
         if progress:
             progress(name)
-        try:
-            out.update(WORKLOADS[name]())
-        except ImportError as exc:  # a workload whose module is not in this build
-            out.setdefault("skipped", {})[name] = str(exc)
+        out.update(WORKLOADS[name]())
     return out

@@ -2,13 +2,10 @@
 from __future__ import annotations
 
 import json
-import logging
 
 from common.recording import read_recording
 from telerobot import metrics as metrics_mod
 from telerobot.runtime import RunResult
-
-log = logging.getLogger(__name__)
 
 
 def finish_run(result: RunResult, figures: bool = True) -> dict:
@@ -26,10 +23,7 @@ def finish_run(result: RunResult, figures: bool = True) -> dict:
     if "contacts" in slave:
         m["contacts"] = slave["contacts"]
     if figures:
-        try:
-            from telerobot import figures as figures_mod
-            m["figures"] = [p.name for p in figures_mod.write_all(rec, result.out_dir)]
-        except ImportError:
-            log.debug("figures module not available")
+        from telerobot import figures as figures_mod
+        m["figures"] = [p.name for p in figures_mod.write_all(rec, result.out_dir)]
     (result.out_dir / "metrics.json").write_text(json.dumps(m, indent=2, sort_keys=True))
     return m

@@ -50,7 +50,7 @@ from numba import njit
 
 from common.errors import ConfigError, TelerobotError
 from slave.error_transform import EnvelopeParams, ErrorTransform
-from slave.rbfnn import RBFGrid, RBFNetworks, _nn_tick
+from slave.rbfnn import PRECISIONS, RBFGrid, RBFNetworks, _nn_tick
 
 log = logging.getLogger(__name__)
 
@@ -119,6 +119,9 @@ class DynamicParams:
     vd_dot_spacing: float = 2.0  # [rad/s^2]
     neural: bool = True
     error_transform: bool = True
+    # store and stream the weights in float32 (2x faster per tick, torque within ~1e-7
+    # relative of float64) or float64 (equal to the literal reference to 1e-9)
+    nn_precision: str = "float32"
 
     def __post_init__(self) -> None:
         positive = ("k1", "k2", "k_eta", "tau_max", "theta_spacing", "dtheta_spacing",
@@ -132,6 +135,8 @@ class DynamicParams:
                 raise ConfigError(f"DynamicParams.{name} must be > 0, got {getattr(self, name)!r}")
             if name in nonneg and (a < 0).any():
                 raise ConfigError(f"DynamicParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.nn_precision not in PRECISIONS:
+            raise ConfigError(f"DynamicParams.nn_precision {self.nn_precision!r}: choose one of {', '.join(PRECISIONS)}")
         for name in ("neural", "error_transform"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"DynamicParams.{name} must be True or False, got {getattr(self, name)!r}")
@@ -178,7 +183,7 @@ _OK, _BAD_INPUT, _BAD_TORQUE = 0, 1, 2
 
 @njit(cache=True, fastmath=False)
 def _fused_step(V, t, dt, t0, rho_inf, p_rate, eps, tau_f, use_transform, use_nn, has_prev,
-                W, X, centres, inv_w2, Z, U, T, gain_dt, decay, flags):
+                W, X, centres, inv_w2, Z, U, T, gain_dt, decay, scale, flags):
     """(28)-(30), the v_dot_d filter, the NN tick and (36) in one compiled call: the
     same formulas as ErrorTransform/step's documentation, fused because a dozen numpy
     calls on 7-vectors cost more than the arithmetic. Returns _OK, or _BAD_INPUT before
@@ -234,7 +239,7 @@ def _fused_step(V, t, dt, t0, rho_inf, p_rate, eps, tau_f, use_transform, use_nn
             X[1, i] = V[_DQ, i]
             X[2, i] = V[_VD, i]
             X[3, i] = V[_AD, i]
-        _nn_tick(W, X, centres, inv_w2, Z, U, T, V[_EV], gain_dt, decay, True, V[_TNN])
+        _nn_tick(W, X, centres, inv_w2, Z, U, T, V[_EV], gain_dt, decay, scale, True, V[_TNN])
     saturated = False
     for i in range(n):
         tau = V[_TNN, i] - V[_K2, i] * V[_EV, i] - V[_BAR, i]  # (36)
@@ -272,7 +277,8 @@ class DynamicController:
         if params.neural:
             self.nn = RBFNetworks(params.grids(n),
                                   gamma=(params.gamma_M, params.gamma_C, params.gamma_G, params.gamma_f),
-                                  sigma=(params.sigma_M, params.sigma_C, params.sigma_G, params.sigma_f), n=n)
+                                  sigma=(params.sigma_M, params.sigma_C, params.sigma_G, params.sigma_f), n=n,
+                                precision=params.nn_precision)
         self._tau_f = 1.0 / (2.0 * math.pi * params.vd_dot_cutoff_hz)  # [s]
         V = np.zeros((_ROWS, n))
         V[_K1], V[_K2], V[_KETA], V[_TMAX] = self.k1, self.k2, self.k_eta, self.tau_max
@@ -283,7 +289,7 @@ class DynamicController:
         self._kernel = None
         if self.nn is None:  # dummies with the kernel's types; never read
             self._kernel_off = (np.zeros((n, 1)), np.zeros((4, n)), np.zeros((4, n, 3)), np.ones((4, n)),
-                                np.zeros((4, 1)), np.zeros((4, 1)), np.zeros(1), np.zeros(4), np.ones(4))
+                                np.zeros((4, 1)), np.zeros((4, 1)), np.zeros(1), np.zeros(4), np.ones(4), np.ones(4))
         self.diag = DynamicDiagnostics()
         self._ready = False
         self._warm_up()
@@ -293,14 +299,14 @@ class DynamicController:
         """Compile (or load) the fused step now, not on the first control tick."""
         V = self._V
         saved = V.copy()
-        w = None if self.nn is None else self.nn.W.copy()
+        w = None if self.nn is None else self.nn.weights()
         V[_LO], V[_HI], V[_RHO0] = -1.0, 1.0, 1.0
         V[_Q:_DQD + 1] = 0.0
         self._has_prev = False
         self._call(0.0, 1e-3)
         V[:] = saved
         if w is not None:
-            self.nn.W[:] = w
+            self.nn.set_weights(w)
 
     def _call(self, t: float, dt: float) -> int:
         pr = self.transform.params

@@ -13,9 +13,13 @@ Two implementations of the same maths live here:
       phi = [v_dot_d (x) Z_th,  v_d (x) [Z_th; Z_dth],  Z_th,  Z_bar]   (3nl + 5l)
 
   so that (M^ v_dot_d + C^ v_d + G^ + f^)_i = w_i . phi with w_i row i of one
-  n x (3nl + 5l) row-major float64 matrix, and (46) becomes, per block b in (M, C, G, f),
+  n x (3nl + 5l) row-major matrix, and (46) becomes, per block b in (M, C, G, f),
 
       w_i <- (1 - Gamma_b sigma_b dt) w_i - Gamma_b dt e_v,i phi_b.
+
+  The leak factor is kept as one float64 scale per block (w = scale_b v), so a tick
+  touches each stored v once, with an add; the store is float32 by default (see
+  ``RBFNetworks``).
 
   phi is never materialised. Per row the kernel makes one streaming pass over the
   weights: read w, accumulate its contribution to w . phi with the OLD weights, write
@@ -219,17 +223,18 @@ def _kron_features(x, centres, inv_w2, out):
 
 
 @njit(cache=True, fastmath=False)
-def _seg4(s0, s1, s2, s3, z, c, a, h, m, u):
-    """Four weight segments that share one Z: u += sum_j c_j w_j (OLD w), then
-    w_j <- a_j w_j + h_j z with h_j = -Gamma dt e_v,i c_j.
+def _seg4(s0, s1, s2, s3, z, c, h, m, u):
+    """Four weight segments that share one Z: u += sum_j c_j v_j (OLD v), then
+    v_j <- v_j + h_j z (the decay lives in the block scale, see ``_nn_tick``).
 
     Element-wise on purpose: an FP reduction cannot be vectorised without fastmath
-    reassociation, so w . (c z) is deferred -- summing c_j w_j per node into u and taking
+    reassociation, so w . (c z) is deferred -- summing c_j v_j per node into u and taking
     u . z once per Z type gives the same value, and this loop vectorises (AVX). Four
-    segments per pass cut the traffic on u, which makes the pass memory-bound.
+    segments per pass cut the traffic on u, which makes the pass memory-bound. Every
+    operand has the weights' dtype: a float32 store with float64 arithmetic costs a
+    conversion per element and runs at float64 speed.
     """
     c0, c1, c2, c3 = c[m], c[m + 1], c[m + 2], c[m + 3]
-    a0, a1, a2, a3 = a[m], a[m + 1], a[m + 2], a[m + 3]
     h0, h1, h2, h3 = h[m], h[m + 1], h[m + 2], h[m + 3]
     for k in range(z.shape[0]):
         zk = z[k]
@@ -238,33 +243,33 @@ def _seg4(s0, s1, s2, s3, z, c, a, h, m, u):
         w2 = s2[k]
         w3 = s3[k]
         u[k] += (c0 * w0 + c1 * w1) + (c2 * w2 + c3 * w3)
-        s0[k] = a0 * w0 + h0 * zk
-        s1[k] = a1 * w1 + h1 * zk
-        s2[k] = a2 * w2 + h2 * zk
-        s3[k] = a3 * w3 + h3 * zk
+        s0[k] = w0 + h0 * zk
+        s1[k] = w1 + h1 * zk
+        s2[k] = w2 + h2 * zk
+        s3[k] = w3 + h3 * zk
 
 
 @njit(cache=True, fastmath=False)
-def _seg1(s0, z, c0, a0, h0, u):
+def _seg1(s0, z, c0, h0, u):
     for k in range(z.shape[0]):
         w0 = s0[k]
         u[k] += c0 * w0
-        s0[k] = a0 * w0 + h0 * z[k]
+        s0[k] = w0 + h0 * z[k]
 
 
 @njit(cache=True, fastmath=False)
-def _stream(row, offs, c, a, h, z, u):
+def _stream(row, offs, c, h, z, u):
     """All segments of one row that multiply the same Z, four at a time."""
     l = z.shape[0]
     cnt = offs.shape[0]
     m = 0
     while m + 4 <= cnt:
         o0, o1, o2, o3 = offs[m], offs[m + 1], offs[m + 2], offs[m + 3]
-        _seg4(row[o0:o0 + l], row[o1:o1 + l], row[o2:o2 + l], row[o3:o3 + l], z, c, a, h, m, u)
+        _seg4(row[o0:o0 + l], row[o1:o1 + l], row[o2:o2 + l], row[o3:o3 + l], z, c, h, m, u)
         m += 4
     while m < cnt:
         o0 = offs[m]
-        _seg1(row[o0:o0 + l], z, c[m], a[m], h[m], u)
+        _seg1(row[o0:o0 + l], z, c[m], h[m], u)
         m += 1
 
 
@@ -276,13 +281,13 @@ def _fold_add(a, b):
 
 @njit(cache=True, fastmath=False)
 def _dot(u, z, t):
-    """u . z by pairwise folding in scratch t (len >= len(z)): t <- u z element-wise,
-    then t[:h] += t[h:2h] until 16 remain, odd ends peeled into a scalar. A fixed
-    order (deterministic) made of element-wise loops, which vectorise without
-    fastmath where a running sum would not."""
+    """u . z in float64 by pairwise folding in scratch t (float64, len >= len(z)):
+    t <- u z element-wise, then t[:h] += t[h:2h] until 16 remain, odd ends peeled into a
+    scalar. A fixed order (deterministic) made of element-wise loops, which vectorise
+    without fastmath where a running sum would not."""
     m = z.shape[0]
     for k in range(m):
-        t[k] = u[k] * z[k]
+        t[k] = np.float64(u[k]) * np.float64(z[k])
     tail = 0.0
     while m > 16:
         if m % 2 == 1:
@@ -298,78 +303,89 @@ def _dot(u, z, t):
 
 
 @njit(cache=True, fastmath=False)
-def _nn_tick(W, X, centres, inv_w2, Z, U, T, e_v, gain_dt, decay, learn, out):
+def _nn_tick(W, X, centres, inv_w2, Z, U, T, e_v, gain_dt, decay, scale, learn, out):
     """One control tick of all four networks.
 
+    The weights of block b are scale[b] * W[:, block b]: the sigma-leak of (46) is one
+    float64 multiply of scale[b] per tick instead of a rounding of every stored weight
+    (in float32, 1 - Gamma sigma dt = 1 - 1e-6 is 8 ulp: the leak would be quantised),
+    and the update adds h z / scale[b]. A block is folded back (W *= scale, scale = 1)
+    when its scale falls below 0.5, which keeps W's magnitude that of the weights.
+
     X (4, n): theta, dtheta, v_d, v_dot_d. centres (4, n, 3), inv_w2 (4, n). Z, U (4, l)
-    and T (l,) scratch. gain_dt[b] = Gamma_b dt, decay[b] = 1 - Gamma_b sigma_b dt. out (n,) <- T_NN
-    computed with the weights before this tick's update. learn=False: a = 1, h = 0, so
-    the (same) pass rewrites every weight unchanged.
+    scratch of W's dtype, T (l,) float64 scratch. gain_dt[b] = Gamma_b dt, decay[b] =
+    1 - Gamma_b sigma_b dt in (0, 1]. out (n,) <- T_NN computed with the weights before
+    this tick's update. learn=False: h = 0, scale unchanged, weights rewritten unchanged.
     """
     n = W.shape[0]
     l = Z.shape[1]
     nl = n * l
+    dt_w = W.dtype
     for q in range(4):
         _kron_features(X[q], centres[q], inv_w2[q], Z[q])
     v_d = X[2]
     a_d = X[3]
+    s_new = np.empty(4)
+    for b in range(4):
+        s_new[b] = scale[b] * decay[b] if learn else scale[b]
     # Segment tables per Z type. Z_th: M_j (7), C_j,th (7), G, f_th. Z_dth: C_j,dth (7), f_dth.
+    # c folds in the OLD scale (forward), h the NEW one (update); both in W's dtype.
     ot = np.empty(2 * n + 2, np.int64)
-    ct = np.empty(2 * n + 2)
-    at = np.empty(2 * n + 2)
-    ht = np.empty(2 * n + 2)
+    ct = np.empty(2 * n + 2, dt_w)
+    ht = np.empty(2 * n + 2, dt_w)
     od = np.empty(n + 1, np.int64)
-    cd = np.empty(n + 1)
-    ad = np.empty(n + 1)
-    hd = np.empty(n + 1)
+    cd = np.empty(n + 1, dt_w)
+    hd = np.empty(n + 1, dt_w)
     o1 = np.empty(1, np.int64)
-    c1 = np.ones(1)
-    a1 = np.empty(1)
-    h1 = np.empty(1)
+    c1 = np.empty(1, dt_w)
+    h1 = np.empty(1, dt_w)
     for j in range(n):
         ot[j] = j * l
-        ct[j] = a_d[j]
+        ct[j] = a_d[j] * scale[0]
         ot[n + j] = nl + 2 * j * l
-        ct[n + j] = v_d[j]
+        ct[n + j] = v_d[j] * scale[1]
         od[j] = nl + 2 * j * l + l
-        cd[j] = v_d[j]
+        cd[j] = v_d[j] * scale[1]
     ot[2 * n] = 3 * nl
-    ct[2 * n] = 1.0
+    ct[2 * n] = scale[2]
     ot[2 * n + 1] = 3 * nl + l
-    ct[2 * n + 1] = 1.0
+    ct[2 * n + 1] = scale[3]
     od[n] = 3 * nl + 2 * l
-    cd[n] = 1.0
+    cd[n] = scale[3]
+    c1[0] = scale[3]
     for i in range(n):
         U[:] = 0.0
         row = W[i]
+        g0 = g1 = g2 = g3 = 0.0
         if learn:
-            g = (-gain_dt[0] * e_v[i], -gain_dt[1] * e_v[i], -gain_dt[2] * e_v[i], -gain_dt[3] * e_v[i])
-            dec = (decay[0], decay[1], decay[2], decay[3])
-        else:
-            g = (0.0, 0.0, 0.0, 0.0)
-            dec = (1.0, 1.0, 1.0, 1.0)
+            g0 = -gain_dt[0] * e_v[i] / s_new[0]
+            g1 = -gain_dt[1] * e_v[i] / s_new[1]
+            g2 = -gain_dt[2] * e_v[i] / s_new[2]
+            g3 = -gain_dt[3] * e_v[i] / s_new[3]
         for j in range(n):
-            at[j] = dec[0]
-            ht[j] = g[0] * ct[j]
-            at[n + j] = dec[1]
-            ht[n + j] = g[1] * ct[n + j]
-            ad[j] = dec[1]
-            hd[j] = g[1] * cd[j]
-        at[2 * n] = dec[2]
-        ht[2 * n] = g[2]
-        at[2 * n + 1] = dec[3]
-        ht[2 * n + 1] = g[3]
-        ad[n] = dec[3]
-        hd[n] = g[3]
-        _stream(row, ot, ct, at, ht, Z[0], U[0])
-        _stream(row, od, cd, ad, hd, Z[1], U[1])
-        a1[0] = dec[3]
-        h1[0] = g[3]
+            ht[j] = g0 * a_d[j]
+            ht[n + j] = g1 * v_d[j]
+            hd[j] = g1 * v_d[j]
+        ht[2 * n] = g2
+        ht[2 * n + 1] = g3
+        hd[n] = g3
+        _stream(row, ot, ct, ht, Z[0], U[0])
+        _stream(row, od, cd, hd, Z[1], U[1])
+        h1[0] = g3
         o1[0] = 3 * nl + 3 * l
-        _stream(row, o1, c1, a1, h1, Z[2], U[2])
+        _stream(row, o1, c1, h1, Z[2], U[2])
         o1[0] = 3 * nl + 4 * l
-        _stream(row, o1, c1, a1, h1, Z[3], U[3])
+        _stream(row, o1, c1, h1, Z[3], U[3])
         out[i] = (_dot(U[0], Z[0], T) + _dot(U[1], Z[1], T)) + (_dot(U[2], Z[2], T) + _dot(U[3], Z[3], T))
+    bounds = (0, nl, 3 * nl, 3 * nl + l, 3 * nl + 5 * l)
+    for b in range(4):
+        s = s_new[b]
+        if s < 0.5:
+            for i in range(n):
+                for k in range(bounds[b], bounds[b + 1]):
+                    W[i, k] = W[i, k] * s
+            s = 1.0
+        scale[b] = s
 
 
 @njit(cache=True, fastmath=False)
@@ -382,21 +398,34 @@ def _row_block_sumsq(W, bounds, out):
             k = bounds[b]
             end = bounds[b + 1]
             while k + 2 <= end:
-                s0 += W[i, k] * W[i, k]
-                s1 += W[i, k + 1] * W[i, k + 1]
+                x0 = np.float64(W[i, k])
+                x1 = np.float64(W[i, k + 1])
+                s0 += x0 * x0
+                s1 += x1 * x1
                 k += 2
             while k < end:
-                s0 += W[i, k] * W[i, k]
+                x0 = np.float64(W[i, k])
+                s0 += x0 * x0
                 k += 1
             out[i, b] = s0 + s1
 
 
+PRECISIONS = {"float32": np.float32, "float64": np.float64}
+
+
 class RBFNetworks:
-    """The four networks of (38) in one n x (3nl + 5l) weight matrix, zero-initialised.
+    """The four networks of (38) in one n x (3nl + 5l) weight store, zero-initialised.
 
     ``tick`` returns T_NN = M^ v_dot_d + C^ v_d + G^ + f^ (with the weights before the
     update) and, if ``learn``, applies one Euler step of (46). ``gamma`` = Q_b^-1 and
     ``sigma`` are per block (M, C, G, f).
+
+    ``precision`` is the dtype of the stored weights and of the streaming arithmetic.
+    float32 (default) halves the 3.2 MB of traffic per tick and runs ~2x faster; the
+    torque it gives differs from float64's by ~1e-7 relative (tests/slave/test_rbfnn.py
+    bounds it against the reference), far below the controller's own noise. float64
+    equals the literal reference to 1e-9. The stored values are ``W`` times a float64
+    scale per block (see ``_nn_tick``); ``weights()`` gives the true weights.
     """
 
     def __init__(
@@ -406,24 +435,30 @@ class RBFNetworks:
         sigma: tuple[float, float, float, float],
         n: int = 7,
         warm_up: bool = True,
+        precision: str = "float32",
     ) -> None:
         if len(grids) != 4 or any(g.dim != n for g in grids):
             raise ConfigError(f"RBFNetworks needs 4 grids (theta, dtheta, v_d, v_dot_d) of dim {n}")
+        if precision not in PRECISIONS:
+            raise ConfigError(f"RBF precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
         self.n = n
         self.l = l = grids[0].size
         self.grids = grids
+        self.precision = precision
+        dtype = PRECISIONS[precision]
         self.gamma = np.asarray(gamma, dtype=np.float64)
         self.sigma = np.asarray(sigma, dtype=np.float64)
         if self.gamma.shape != (4,) or self.sigma.shape != (4,):
             raise ConfigError("gamma and sigma need one value per block (M, C, G, f)")
         if (self.gamma < 0).any() or (self.sigma < 0).any():
             raise ConfigError("gamma and sigma must be >= 0")
-        self.W = np.zeros((n, 3 * n * l + 5 * l))
+        self._W = np.zeros((n, 3 * n * l + 5 * l), dtype=dtype)
+        self._scale = np.ones(4)
         self._centres = np.ascontiguousarray(np.stack([g.centres for g in grids]))
         self._inv_w2 = np.ascontiguousarray(np.stack([1.0 / g.widths**2 for g in grids]))
         self._X = np.zeros((4, n))
-        self._Z = np.zeros((4, l))
-        self._U = np.zeros((4, l))
+        self._Z = np.zeros((4, l), dtype=dtype)
+        self._U = np.zeros((4, l), dtype=dtype)
         self._T = np.zeros(l)
         self._out = np.zeros(n)
         self._dt = -1.0
@@ -431,8 +466,32 @@ class RBFNetworks:
         self._decay = np.ones(4)
         if warm_up:  # compile (or load the cache) now, not on the first control tick
             self._sumsq()
-            _nn_tick(self.W, self._X, self._centres, self._inv_w2, self._Z, self._U, self._T,
-                     np.zeros(n), self._gain_dt, self._decay, False, self._out)
+            _nn_tick(self._W, self._X, self._centres, self._inv_w2, self._Z, self._U, self._T,
+                     np.zeros(n), self._gain_dt, self._decay, self._scale, False, self._out)
+
+    @property
+    def size(self) -> int:
+        """Number of weights (398,034 at the paper's sizes)."""
+        return self._W.size
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self._W.shape
+
+    def weights(self) -> np.ndarray:
+        """The true weights (n, 3nl + 5l) as a float64 copy, in the row layout above."""
+        w = self._W.astype(np.float64)
+        for b, sl in enumerate(self.block_slices().values()):
+            w[:, sl] *= self._scale[b]
+        return w
+
+    def set_weights(self, w: np.ndarray) -> None:
+        """Load true weights (n, 3nl + 5l), rounded to the store's precision."""
+        w = np.asarray(w, dtype=np.float64)
+        if w.shape != self._W.shape:
+            raise ConfigError(f"weights must have shape {self._W.shape}, got {w.shape}")
+        self._W[:] = w
+        self._scale[:] = 1.0
 
     # block slices of a row, for norms and tests
     def block_slices(self) -> dict[str, slice]:
@@ -445,6 +504,15 @@ class RBFNetworks:
         """Z_th, Z_dth, Z_vd, Z_vdot of the last tick (4, l)."""
         return self._Z
 
+    def _set_dt(self, dt: float) -> None:
+        decay = 1.0 - self.gamma * self.sigma * dt
+        if not (decay > 0.0).all():
+            raise ConfigError(f"Gamma * sigma * dt must be < 1 per block (an explicit Euler step of the "
+                              f"leak that overshoots zero); got {self.gamma * self.sigma * dt} at dt={dt}")
+        self._dt = dt
+        self._gain_dt = self.gamma * dt
+        self._decay = decay
+
     def tick(self, theta, dtheta, v_d, a_d, e_v, dt: float, learn: bool = True) -> np.ndarray:
         X = self._X
         X[0] = theta
@@ -452,29 +520,25 @@ class RBFNetworks:
         X[2] = v_d
         X[3] = a_d
         if dt != self._dt:
-            self._dt = dt
-            self._gain_dt = self.gamma * dt
-            self._decay = 1.0 - self.gamma * self.sigma * dt
-        _nn_tick(self.W, X, self._centres, self._inv_w2, self._Z, self._U, self._T, np.asarray(e_v, np.float64),
-                 self._gain_dt, self._decay, learn, self._out)
+            self._set_dt(dt)
+        _nn_tick(self._W, X, self._centres, self._inv_w2, self._Z, self._U, self._T, np.asarray(e_v, np.float64),
+                 self._gain_dt, self._decay, self._scale, learn, self._out)
         return self._out.copy()
 
     def kernel_args(self, dt: float) -> tuple:
         """Arguments of ``_nn_tick`` after X, for callers that fuse the tick into their
         own compiled step (slave/dynamic_controller.py): (W, X, centres, inv_w2, Z, U, T,
-        gain_dt, decay). The arrays are this object's own; gains are set for dt."""
-        self._dt = dt
-        self._gain_dt = self.gamma * dt
-        self._decay = 1.0 - self.gamma * self.sigma * dt
-        return (self.W, self._X, self._centres, self._inv_w2, self._Z, self._U, self._T,
-                self._gain_dt, self._decay)
+        gain_dt, decay, scale). The arrays are this object's own; gains are set for dt."""
+        self._set_dt(dt)
+        return (self._W, self._X, self._centres, self._inv_w2, self._Z, self._U, self._T,
+                self._gain_dt, self._decay, self._scale)
 
     def _sumsq(self) -> np.ndarray:
         sl = self.block_slices()
         bounds = np.array([sl["M"].start] + [sl[b].stop for b in BLOCKS], dtype=np.int64)
         out = np.zeros((self.n, 4))
-        _row_block_sumsq(self.W, bounds, out)
-        return out
+        _row_block_sumsq(self._W, bounds, out)
+        return out * self._scale**2
 
     def block_norms(self) -> dict[str, float]:
         """Frobenius norm of each network's weights (W_M, W_C, W_G, W_f). One pass over
@@ -492,7 +556,8 @@ class RBFNetworks:
         return {b: float(np.sqrt(v)) for b, v in zip(BLOCKS, ss.sum(axis=0))}, np.sqrt(ss[:, 2])
 
     def reset(self) -> None:
-        self.W[:] = 0.0
+        self._W[:] = 0.0
+        self._scale[:] = 1.0
 
 
 def default_grids(n: int = 7, theta_mid=0.0, theta_spacing=1.0, dtheta_spacing=1.0,
@@ -506,23 +571,29 @@ def default_grids(n: int = 7, theta_mid=0.0, theta_spacing=1.0, dtheta_spacing=1
 
 
 def bench(repeats: int = 200, n: int = 7, seed: int = 0) -> dict:
-    """Median wall time of one full-size learning tick vs numpy ``a += b`` over the same
-    number of float64 values (the memory floor), measured in this run. [us]"""
+    """Median wall time of one full-size learning tick (default float32 store, and
+    float64) vs numpy ``a += b`` over the same number of float64 values (the memory
+    floor), interleaved in this run so that load on the machine hits all three. [us]"""
     rng = np.random.default_rng(seed)
-    net = RBFNetworks(default_grids(n), gamma=(1.0, 1.0, 1.0, 1.0), sigma=(1e-3,) * 4, n=n)
-    a = np.zeros(net.W.size)
-    b = np.full(net.W.size, 1e-9)
-    floor, tick = [], []
+    nets = {p: RBFNetworks(default_grids(n), gamma=(1.0, 1.0, 1.0, 1.0), sigma=(1e-3,) * 4, n=n, precision=p)
+            for p in PRECISIONS}
+    size = nets["float32"].size
+    a = np.zeros(size)
+    b = np.full(size, 1e-9)
+    floor: list[float] = []
+    tick: dict[str, list[float]] = {p: [] for p in nets}
     inputs = [rng.normal(0.0, 0.5, (5, n)) for _ in range(8)]
     for r in range(repeats):
         t0 = time.perf_counter()
         a += b
         floor.append(time.perf_counter() - t0)
         x = inputs[r % 8]
-        t0 = time.perf_counter()
-        net.tick(x[0], x[1], x[2], x[3], x[4] * 1e-3, 1e-3)
-        tick.append(time.perf_counter() - t0)
-    res = dict(nn_tick_us=float(np.median(tick) * 1e6), memory_floor_us=float(np.median(floor) * 1e6),
-               weights=int(net.W.size))
+        for p, net in nets.items():
+            t0 = time.perf_counter()
+            net.tick(x[0], x[1], x[2], x[3], x[4] * 1e-3, 1e-3)
+            tick[p].append(time.perf_counter() - t0)
+    res = dict(nn_tick_us=float(np.median(tick["float32"]) * 1e6),
+               nn_tick_f64_us=float(np.median(tick["float64"]) * 1e6),
+               memory_floor_us=float(np.median(floor) * 1e6), weights=int(size))
     log.info("rbfnn bench: %s", res)
     return res

@@ -14,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "bench", help="measure the hot paths (medians); --json for machine-readable output",
         description=(
             "Median wall times of telerobot's hot paths on this machine: nn_tick_us (one forward "
-            "pass + one learning update of the full-size RBF networks) against memory_floor_us "
+            "pass + one learning update of the full-size RBF networks, float32 store, the default; "
+            "nn_tick_f64_us with a float64 store) against memory_floor_us "
             "(numpy in-place a += b over as many float64 values, measured in the same run), "
             "slave_tick_us (a whole slave tick), kinematic_tick_us, sim_step_us, "
             "perception_frame_ms and depth_synth_ms (QVGA), record_msgs_per_s (through Zenoh). "

@@ -153,7 +153,7 @@ def test_non_finite_input_raises_and_leaves_state():
         c.step(0.0, DT, Q0, np.zeros(7), Q0, np.zeros(7))  # before reset
     c.reset(0.0, Q0, Q0)
     c.step(0.0, DT, Q0, np.zeros(7), Q0, np.zeros(7))
-    w = c.nn.W.copy()
+    w = c.nn.weights()
     bad = np.zeros(7)
     bad[3] = np.nan
     for args in [(Q0, bad, Q0, np.zeros(7)), (Q0 + bad, np.zeros(7), Q0, np.zeros(7)),
@@ -164,17 +164,19 @@ def test_non_finite_input_raises_and_leaves_state():
         c.step(0.001, 0.0, Q0, np.zeros(7), Q0, np.zeros(7))
     with pytest.raises(ControllerInputError):
         c.step(0.001, DT, Q0[:6], np.zeros(6), Q0[:6], np.zeros(6))
-    assert np.array_equal(c.nn.W, w)
+    assert np.array_equal(c.nn.weights(), w)
     assert np.isfinite(c.step(0.001, DT, Q0, np.zeros(7), Q0, np.zeros(7))).all()
 
 
 def test_diverged_weights_raise_typed_error_and_reset_network():
     c = DynamicController(DynamicParams())
     c.reset(0.0, Q0, Q0)
-    c.nn.W[2, 5] = np.inf
+    w = c.nn.weights()
+    w[2, 5] = np.inf  # what a diverged learning law would leave
+    c.nn.set_weights(w)
     with pytest.raises(NonFiniteTorqueError):
         c.step(0.0, DT, Q0, np.zeros(7), Q0, np.zeros(7))
-    assert not c.nn.W.any()
+    assert not c.nn.weights().any()
     assert np.isfinite(c.step(0.001, DT, Q0, np.zeros(7), Q0, np.zeros(7))).all()
 
 

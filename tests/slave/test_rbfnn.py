@@ -1,7 +1,9 @@
 """RBF networks: Kronecker features vs (23), fast kernel vs the literal (38)-(46).
 
-Tolerances: features 1e-14 absolute (values <= 1); kernel vs reference 1e-9 absolute on
-torques (|tau| ~ 1-10 N m) and weights after several learning ticks.
+Tolerances: features 1e-14 absolute (values <= 1); float64 kernel vs reference 1e-9
+absolute on torques (|tau| ~ 1-10 N m) and weights after several learning ticks; the
+float32 store (the default) within F32_REL of the largest |value| (float32 carries ~6e-8
+relative; measured ~6e-8 on torques and ~3e-7 on weights after 12 strongly leaking ticks).
 """
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from slave.rbfnn import RBFGrid, RBFNetworks, ReferenceNetworks, bench, default_
 N = 7
 GAMMA = (0.7, 1.3, 20.0, 5.0)
 SIGMA = (0.02, 0.01, 0.0005, 0.002)
+F32_REL = 3e-6
 
 
 def test_kron_features_equal_explicit_gaussians():
@@ -26,10 +29,10 @@ def test_kron_features_equal_explicit_gaussians():
 def test_feature_vector_length_and_weight_count():
     net = RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N)
     l = 2187
-    assert net.W.shape == (N, 3 * N * l + 5 * l) == (7, 56862)
-    assert net.W.size == 398034
-    assert net.W.flags["C_CONTIGUOUS"] and net.W.dtype == np.float64
-    assert not net.W.any()  # weights initialised to zero
+    assert net.shape == (N, 3 * N * l + 5 * l) == (7, 56862)
+    assert net.size == 398034 and net.precision == "float32"
+    w = net.weights()
+    assert w.dtype == np.float64 and not w.any()  # weights initialised to zero
 
 
 def _inputs(rng):
@@ -37,23 +40,32 @@ def _inputs(rng):
             rng.normal(0.0, 1.5, N), rng.normal(0.0, 0.3, N))
 
 
-def test_fast_kernel_matches_reference_forward_and_update():
-    rng = np.random.default_rng(42)
+def _compare_with_reference(precision, gamma, sigma, dt, ticks, seed):
+    """Drive the fast kernel and the literal (38)-(46) with the same inputs; return the
+    worst torque and weight differences relative to the largest |value| seen."""
+    rng = np.random.default_rng(seed)
     grids = default_grids(N, theta_mid=0.2, theta_spacing=0.9)
-    fast = RBFNetworks(grids, GAMMA, SIGMA, n=N)
+    fast = RBFNetworks(grids, gamma, sigma, n=N, precision=precision)
     ref = ReferenceNetworks(grids, n=N)
-    w0 = rng.normal(0.0, 0.05, fast.W.shape)
-    fast.W[:] = w0
-    ref.load_rows(w0)
-    assert np.array_equal(ref.to_rows(), w0)
-    dt = 1e-3
-    for _ in range(4):
+    w0 = rng.normal(0.0, 0.05, fast.shape)
+    fast.set_weights(w0)
+    ref.load_rows(fast.weights())  # the store's rounding of w0: both start equal
+    assert np.array_equal(ref.to_rows(), fast.weights())
+    d_tau = d_w = 0.0
+    for _ in range(ticks):
         th, dth, vd, ad, ev = _inputs(rng)
         out_ref = ref.forward(th, dth, vd, ad)
-        ref.update(th, dth, vd, ad, ev, dt, GAMMA, SIGMA)
+        ref.update(th, dth, vd, ad, ev, dt, gamma, sigma)
         tau = fast.tick(th, dth, vd, ad, ev, dt)  # forward with the OLD weights, then (46)
-        assert np.abs(tau - out_ref["tau_nn"]).max() < 1e-9
-        assert np.abs(fast.W - ref.to_rows()).max() < 1e-9
+        d_tau = max(d_tau, np.abs(tau - out_ref["tau_nn"]).max())
+        d_w = max(d_w, np.abs(fast.weights() - ref.to_rows()).max())
+    scale_tau = max(1.0, np.abs(out_ref["tau_nn"]).max())
+    return fast, ref, d_tau, d_w, scale_tau, np.abs(ref.to_rows()).max()
+
+
+def test_fast_kernel_matches_reference_forward_and_update():
+    fast, ref, d_tau, d_w, _, _ = _compare_with_reference("float64", GAMMA, SIGMA, 1e-3, 4, 42)
+    assert d_tau < 1e-9 and d_w < 1e-9
     # the structural zeros of (39) stay zero in the reference
     assert not (ref.W_G * (1 - ref.mask_G)).any() and not (ref.W_f * (1 - ref.mask_f)).any()
     # norms agree with the explicit matrices (Fig. 15: columns of W_G)
@@ -61,6 +73,32 @@ def test_fast_kernel_matches_reference_forward_and_update():
     norms = fast.block_norms()
     for b, W in zip("MCGf", (ref.W_M, ref.W_C, ref.W_G, ref.W_f)):
         assert norms[b] == pytest.approx(np.linalg.norm(W), rel=1e-12)
+
+
+def test_strong_leak_folds_the_block_scale_without_changing_the_weights():
+    # Gamma sigma dt = 0.1 per tick: each block's scale falls below 0.5 after 7 ticks and is
+    # folded back into the store; 12 ticks cross that point once, the result must not move.
+    gamma, sigma = (1.0, 2.0, 4.0, 5.0), (10.0, 5.0, 2.5, 2.0)
+    _, _, d_tau, d_w, _, _ = _compare_with_reference("float64", gamma, sigma, 1e-2, 12, 1)
+    assert d_tau < 1e-9 and d_w < 1e-9
+
+
+@pytest.mark.parametrize("gamma,sigma,dt,ticks", [(GAMMA, SIGMA, 1e-3, 4), ((1.0, 2.0, 4.0, 5.0), (10.0, 5.0, 2.5, 2.0), 1e-2, 12)])
+def test_float32_store_matches_reference_to_float32_precision(gamma, sigma, dt, ticks):
+    fast, _, d_tau, d_w, s_tau, s_w = _compare_with_reference("float32", gamma, sigma, dt, ticks, 42)
+    assert d_tau < F32_REL * s_tau and d_w < F32_REL * s_w, (d_tau, s_tau, d_w, s_w)
+    assert d_tau > 0.0  # it really ran in float32 (float64 would agree to ~1e-15)
+    norms = fast.block_norms()
+    assert all(np.isfinite(v) for v in norms.values())
+
+
+def test_bad_precision_and_overshooting_leak_raise():
+    with pytest.raises(ConfigError, match="precision"):
+        RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N, precision="float16")
+    net = RBFNetworks(default_grids(N), (1.0, 1.0, 1.0, 1.0), (2.0, 0.0, 0.0, 0.0), n=N)
+    x = np.zeros(N)
+    with pytest.raises(ConfigError, match="sigma"):
+        net.tick(x, x, x, x, x, 0.5)  # Gamma sigma dt = 1: the leak step overshoots zero
 
 
 def test_reference_forward_is_the_sum_of_the_four_estimates():
@@ -77,13 +115,13 @@ def test_reference_forward_is_the_sum_of_the_four_estimates():
 def test_learn_false_leaves_weights_and_gives_same_forward():
     rng = np.random.default_rng(5)
     net = RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N)
-    net.W[:] = rng.normal(0.0, 0.05, net.W.shape)
-    w = net.W.copy()
+    net.set_weights(rng.normal(0.0, 0.05, net.shape))
+    w = net.weights()
     th, dth, vd, ad, ev = _inputs(rng)
     a = net.tick(th, dth, vd, ad, ev, 1e-3, learn=False)
-    assert np.array_equal(net.W, w)
+    assert np.array_equal(net.weights(), w)
     b = net.tick(th, dth, vd, ad, ev, 1e-3, learn=True)
-    assert np.array_equal(a, b) and not np.array_equal(net.W, w)
+    assert np.array_equal(a, b) and not np.array_equal(net.weights(), w)
 
 
 def test_update_direction_reduces_ev():
@@ -132,4 +170,5 @@ def test_bad_grids_and_gains_raise():
 
 def test_bench_reports_both_numbers():
     r = bench(repeats=5)
-    assert r["nn_tick_us"] > 0 and r["memory_floor_us"] > 0 and r["weights"] == 398034
+    assert r["nn_tick_us"] > 0 and r["nn_tick_f64_us"] > 0 and r["memory_floor_us"] > 0
+    assert r["weights"] == 398034

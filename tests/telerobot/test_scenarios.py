@@ -39,6 +39,18 @@ def test_A_learning_reduces_the_error_cycle_by_cycle():
     assert on["envelope_violations"] == 0
 
 
+def test_A_float32_weights_track_like_float64():
+    """The float32 weight store (the default, for speed) against float64 in the same
+    closed loop: two cycles of A; the cycle RMS agree to 1e-4 relative (measured ~2e-7
+    over the full ten cycles)."""
+    short = ("duration_s=6.0",)
+    f32 = run("neural_learning", *short)
+    f64 = run("neural_learning", *short, "controller.dynamic.nn_precision=float64")
+    a, b = f32["cycle_rms_rad"], f64["cycle_rms_rad"]
+    assert len(a) == len(b) >= 2
+    assert all(abs(x - y) <= 1e-4 * y for x, y in zip(a, b)), (a, b)
+
+
 @pytest.mark.parametrize("payload, period", [(0.0, 2.0), (2.0, 2.0), (2.0, 4.0), (0.7, 3.1)])
 def test_A_guarantee_holds_for_other_payloads_and_periods(payload, period):
     m = run("neural_learning", f"sim.payload_kg={payload}", f"master.period_s={period}",

@@ -178,7 +178,7 @@ def format_status(node, device: JogDevice) -> str:
         flags = [n for n, on in (("HOLD", st.holding), ("stale-cmd", st.stale_command),
                                  ("stale-perc", st.stale_perception), ("sat", st.saturated)) if on]
         age = st.age_s  # refreshed every node tick, so it grows when the slave goes quiet
-        link = "ok" if age < 0.2 else "STALE"  # 0.2 s: the slave's own command watchdog
+        link = "ok" if age < 0.15 else "STALE"  # the slave's own command watchdog (slave.command_timeout_s)
         parts.append(f"|e|={1000 * st.ee_error:5.1f}mm d={st.d:.3f}m a={st.alpha:.2f}"
                      f"{' ' + ','.join(flags) if flags else ''} link {link} {1000 * age:.0f}ms")
     parts.append("ON " if device.enabled(0) else "OFF")

@@ -3,11 +3,12 @@
 The slave runs as `telerobot slave` (module entry); the master as `telerobot master`
 (scripted hold input); a test publisher stands in for perception. The test kills the
 input process with SIGKILL mid-run and checks, from the recorded stamps (not the test's
-wall clock), that the slave holds within command_timeout_s (0.2 s) plus one tick of the
-loss, then resumes when a restarted publisher takes over.
+wall clock), that the slave holds within command_timeout_s (0.15 s) plus one tick of the
+loss -- inside the 0.2 s the issue asks, counted from the loss -- then resumes when a
+restarted publisher takes over.
 
 Timing rule: on a loaded 2-core machine the slave's own tick may be late; the bound is
-therefore "the slave's last tick before the hold came no later than 0.2 s (+ 20 ms for
+therefore "the slave's last tick before the hold came no later than the timeout (+ 20 ms for
 the command's delivery and the tick that took it) after the last command", i.e. the hold
 fired at the first tick past the deadline. The raw reaction time is printed.
 """
@@ -26,10 +27,12 @@ from common.netconfig import NetConfig
 from common.recorder import Recorder
 from common.recording import read_recording
 from common.zenoh_bus import open_bus
+from slave.config import SlaveConfig
 from common.waiting import free_port, wait_until
 
 PY = sys.executable
-TIMEOUT_S = 0.2  # [s] slave.command_timeout_s = slave.perception_timeout_s (defaults)
+TIMEOUT_S = SlaveConfig().command_timeout_s  # [s] = perception_timeout_s (the defaults the nodes run with)
+HOLD_WITHIN_S = 0.2  # [s] issue #8: the slave holds within 0.2 s of losing the input
 DELIVERY_S = 0.02  # [s] allowance for delivery of the last input + the slave tick that took it
 
 
@@ -122,6 +125,7 @@ def check_reaction(r: dict, what: str) -> None:
     # the hold fired at the first slave tick past the deadline
     assert r["prev_tick_after_s"] <= TIMEOUT_S + DELIVERY_S, r
     assert r["reaction_s"] - r["tick_gap_s"] <= TIMEOUT_S + DELIVERY_S, r
+    assert TIMEOUT_S + DELIVERY_S <= HOLD_WITHIN_S
 
 
 def test_master_killed_slave_holds_then_restarted_master_takes_over(procs, tmp_path):
@@ -162,6 +166,7 @@ import sys, time
 from common.messages import ArmCollision, CollisionInfo
 from common.netconfig import NetConfig
 from common.zenoh_bus import open_bus
+from slave.config import SlaveConfig
 port = int(sys.argv[1])
 bus = open_bus(NetConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{port}",)))
 pub = bus.publisher("perception/collision")

@@ -136,4 +136,4 @@ def test_netem_delay_on_the_master_link(testbed, tmp_path):
     assert lat["master/command"]["p50_ms"] >= 50.0
     assert lat["slave/state"]["p50_ms"] < 50.0
     st = rec.series("slave/state")
-    assert np.count_nonzero(st["holding"]) == 0  # 50 ms is well inside the 0.2 s watchdog
+    assert np.count_nonzero(st["holding"]) == 0  # 50 ms is well inside the 0.15 s watchdog

@@ -176,10 +176,12 @@ class BaxterSim:
         cmd = np.asarray(tau, dtype=float)
         if cmd.shape != (7,):
             raise ValueError(f"tau must have shape (7,), got {cmd.shape}")
-        if not np.isfinite(cmd).all():  # never integrate NaN, and never clip inf to a limit
+        peak = float(np.abs(cmd / EFFORT_LIMITS).max())  # NaN propagates, inf stays inf
+        if not math.isfinite(peak):  # never integrate NaN, and never clip inf to a limit
             raise ValueError(f"tau must be finite, got {cmd.tolist()}")
-        applied = np.clip(cmd, -EFFORT_LIMITS, EFFORT_LIMITS)
-        self._saturated = bool((applied != cmd).any())
+        # one reduction on the common path (no clip needed): this runs at 1 kHz
+        self._saturated = peak > 1.0
+        applied = np.clip(cmd, -EFFORT_LIMITS, EFFORT_LIMITS) if self._saturated else cmd.copy()
         d = self._data
         d.ctrl[:] = applied
         self._tau = applied

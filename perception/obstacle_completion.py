@@ -1,21 +1,27 @@
-"""Complete obstacles the Kinect sees only from the front.
+"""Complete obstacles the Kinect sees only in part.
 
-A depth camera sees the front surface of an obstacle. When the obstacle is between the
-camera and the arm, the surface facing the arm is hidden and the distance from the arm
-to the *visible* points overestimates d by up to the obstacle's thickness. Obstacles in
-the scenarios (boxes, spheres, capsules) - and most compact objects - are centrally
-symmetric, so reflecting the visible points through the object's centre c
-(p -> 2c - p) recreates the hidden back surface. The work is estimating c:
+A depth camera sees the front surface of an obstacle. Two things hide the surface that
+matters for the arm-obstacle distance d:
 
-- curved objects (spheres, capsules, cylinders): fit a sphere-swept segment
-  (Gauss-Newton on sum (dist(p, [a, b]) - r)^2); if it explains the points to within the
-  sensor noise, c = (a + b) / 2;
-- otherwise (boxes, polyhedra): c is the mean of the silhouette-boundary points, whose
-  rim curve is centrally symmetric about c under (near-)orthographic viewing.
-
-Components whose silhouette is cut by a nearer occluder (the arm in front) or by the
-image border are not completed: their symmetry centre cannot be estimated, and only the
-visible points are used.
+1. *Self-occlusion*: when the obstacle is between the camera and the arm, the surface
+   facing the arm is the obstacle's own back, and the distance from the arm to the
+   visible points overestimates d by up to the obstacle's thickness. Each obstacle
+   component is fitted with solid primitives - a sphere, a capsule (sphere-swept
+   segment, Gauss-Newton) and a box (1-3 orthogonal faces by RANSAC) - and the best
+   model that (a) explains the points to within the sensor noise and (b) is consistent
+   with the free space the camera sees (the model must not cover pixels where the
+   camera sees *past* it) is used as the obstacle: its noise-free surface/axis samples
+   join the measured points. A box seen by a single face has an unobserved depth: the
+   prior is the mean visible half-size, shrunk until the box fits the silhouette (an
+   oblique box that is thick would show a side face). When no primitive is accepted and
+   the silhouette is whole, the visible points are reflected through the rim centre
+   (compact obstacles are centrally symmetric).
+2. *Occlusion by a nearer body* (typically the arm itself, obstacle behind it): the
+   part of the obstacle nearest the arm may lie behind the occluder. A fitted sphere or
+   capsule continues there by itself; a box only as far as its faces are seen. Filling
+   the occluded pixels at the obstacle's depth was tried and dropped: how far a hidden
+   obstacle continues is not observable, and filled surface behind one link lands next
+   to another (d far too small). Components whose silhouette is cut get no rim model.
 """
 from __future__ import annotations
 
@@ -30,19 +36,24 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class CompletionConfig:
-    """Obstacle completion settings."""
+    """Obstacle completion settings (lengths [m], robot base frame)."""
 
     enabled: bool = True
     link_distance: float = 0.05  # [m] neighbours closer than this are one object
     occluder_step: float = 0.03  # [m] a neighbour this much nearer the camera occludes
-    max_cut_fraction: float = 0.15  # boundary fraction cut by occluders/border -> no completion
-    curved_rms_factor: float = 1.6  # accept the curved fit if RMS < this x expected noise
+    max_cut_fraction: float = 0.15  # boundary fraction cut by occluders/border -> no rim model
+    curved_rms_factor: float = 1.6  # accept a curved fit if RMS < this x expected noise
     noise_floor: float = 0.003  # [m] lower bound of the expected per-point noise
     box_fraction: float = 0.9  # points on <= 3 orthogonal planes for the box model
     sample_spacing: float = 0.008  # [m] spacing of model surface / axis samples
     min_fit_points: int = 30  # [points] fewer are too few for a curved-surface fit
-    min_points: int = 12  # [points] smaller components are left as they are
-    fit_points: int = 400  # [points] subsample for the curved fit
+    min_points: int = 12  # [points] smaller components get no primitive model
+    fit_points: int = 400  # [points] subsample for the fits
+    max_radius: float = 0.5  # [m] larger fitted radii are flat patches, not curved solids
+    sphere_preference: float = 1.15  # sphere kept over capsule unless capsule RMS x this is smaller
+    check_spacing: float = 0.012  # [m] surface sample spacing of the free-space check
+    free_tol: float = 0.02  # [m] (at least; 4 sigma when larger) camera sees past a model point
+    free_fraction: float = 0.03  # model samples allowed to violate the observed free space
 
 
 @nb.njit(cache=True)
@@ -194,13 +205,14 @@ def _ransac_plane(P, rng, tol, n_hyp, normal_perp=None):
 
 def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
                    min_face: int = 10, n_hyp: int = 64):
-    """Centre of a box from its visible faces (1-3 planes found by RANSAC), and the
-    fraction of points on those faces. Along an axis spanned by another visible face the
+    """Box (centre, axes, half-sizes) from its visible faces (1-3 planes found by
+    RANSAC), the fraction of points on those faces, the RMS residual [m] and the number
+    of faces found. Along an axis spanned by another visible face the
     extent is observed, so the centre is mid-span; with a single face the hidden depth
     is assumed equal to the mean visible half-size."""
     f1 = _ransac_plane(P, rng, tol, n_hyp)
     if f1 is None or f1[2].sum() < min_face:
-        return None, 0.0, np.inf
+        return None, 0.0, np.inf, 0
     n1, o1, in1 = f1
     planes = [(n1, o1)]
     rest = ~in1
@@ -236,11 +248,11 @@ def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
         hc = np.sqrt(3.0 * max(w[1], 0.0))
         ha = 0.5 * (hb + hc)
         s = 1.0 if n1 @ view_dir > 0 else -1.0
-        return (c_face + s * n1 * ha, R, np.array([ha, hb, hc])), frac, rms
+        return (c_face + s * n1 * ha, R, np.array([ha, hb, hc])), frac, rms, 1
     R = np.column_stack(axes)
     proj = P[covered] @ R
     lo, hi = np.percentile(proj, 1.0, axis=0), np.percentile(proj, 99.0, axis=0)
-    return (R @ (0.5 * (lo + hi)), R, 0.5 * (hi - lo)), frac, rms
+    return (R @ (0.5 * (lo + hi)), R, 0.5 * (hi - lo)), frac, rms, len(planes)
 
 
 def box_surface_samples(centre: np.ndarray, R: np.ndarray, h: np.ndarray,
@@ -261,39 +273,159 @@ def box_surface_samples(centre: np.ndarray, R: np.ndarray, h: np.ndarray,
     return np.vstack(out) @ R.T + centre
 
 
-class ObstacleCompleter:
-    """Adds the reflected (hidden) back surfaces of the obstacle components."""
+def fit_sphere(P: np.ndarray, iters: int = 10):
+    """Least-squares sphere (centre, r, rms [m]) to surface points P (algebraic start,
+    Gauss-Newton on the geometric residual |p - c| - r)."""
+    A = np.column_stack([2.0 * P, np.ones(len(P))])
+    sol, *_ = np.linalg.lstsq(A, np.einsum("ij,ij->i", P, P), rcond=None)
+    c = sol[:3]
+    r = float(np.sqrt(max(sol[3] + c @ c, 1e-12)))
+    for _ in range(iters):
+        v = P - c
+        dist = np.linalg.norm(v, axis=1)
+        res = dist - r
+        J = np.column_stack([-v / np.maximum(dist, 1e-12)[:, None], -np.ones(len(P))])
+        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        c = c + step[:3]
+        r = r + float(step[3])
+        if np.linalg.norm(step) < 1e-7:
+            break
+    res = np.linalg.norm(P - c, axis=1) - r
+    return c, abs(r), float(np.sqrt(np.mean(res ** 2)))
 
-    def __init__(self, config: CompletionConfig | None = None, noise_sigma=None) -> None:
+
+def _perp_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def capsule_surface_samples(a: np.ndarray, b: np.ndarray, r: float, spacing: float) -> np.ndarray:
+    """Points on the surface of the sphere-swept segment [a, b] of radius r (a sphere
+    when a == b), about ``spacing`` [m] apart."""
+    n_sph = max(12, int(np.ceil(4.0 * np.pi * r * r / spacing ** 2)))
+    k = np.arange(n_sph) + 0.5
+    phi = np.arccos(1.0 - 2.0 * k / n_sph)
+    th = np.pi * (1.0 + 5.0 ** 0.5) * k
+    U = np.column_stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)])
+    u = b - a
+    L = float(np.linalg.norm(u))
+    if L < 1e-9:
+        return a + r * U
+    u = u / L
+    up = U @ u
+    caps = np.vstack([a + r * U[up <= 0.0], b + r * U[up >= 0.0]])
+    e1, e2 = _perp_basis(u)
+    n_ang = max(8, int(np.ceil(2.0 * np.pi * r / spacing)))
+    n_ax = max(2, int(np.ceil(L / spacing)) + 1)
+    ang = np.linspace(0.0, 2.0 * np.pi, n_ang, endpoint=False)
+    ring = r * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+    t = np.linspace(0.0, L, n_ax)
+    cyl = (a + t[:, None] * u)[:, None, :] + ring[None, :, :]
+    return np.vstack([caps, cyl.reshape(-1, 3)])
+
+
+class GridProjector:
+    """Projects robot-frame points onto the stride-subsampled depth grid the pipeline
+    reads: (row, col) of the nearest grid pixel (-1 outside) and the optical depth [m]."""
+
+    def __init__(self, T_robot_kinect: np.ndarray, intrinsics, stride: int) -> None:
+        T = np.asarray(T_robot_kinect, float)
+        self.Rt = np.ascontiguousarray(T[:3, :3].T)
+        self.t = T[:3, 3].copy()
+        self.intr = intrinsics
+        self.stride = int(stride)
+        self.gh = len(range(0, intrinsics.height, stride))
+        self.gw = len(range(0, intrinsics.width, stride))
+
+    def __call__(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Pc = (X - self.t) @ self.Rt.T
+        z = Pc[:, 2]
+        zs = np.where(z > 1e-6, z, 1e-6)
+        u = self.intr.fx * Pc[:, 0] / zs + self.intr.cx
+        v = self.intr.fy * Pc[:, 1] / zs + self.intr.cy
+        s = self.stride
+        j = np.rint((u - 0.5) / s).astype(np.int64)
+        i = np.rint((v - 0.5) / s).astype(np.int64)
+        out = (z <= 1e-6) | (i < 0) | (j < 0) | (i >= self.gh) | (j >= self.gw)
+        i[out] = -1
+        j[out] = -1
+        return i, j, z
+
+
+@nb.njit(cache=True)
+def free_space_violation(ii, jj, zs, zc, valid, tol):
+    """Fraction of in-image model samples (grid pixel ii, jj, optical depth zs [m]) the
+    camera sees past: at the pixel and at all its 8 neighbours the measured depth is
+    missing (nothing hit) or farther than zs + tol. The neighbourhood absorbs the
+    one-pixel uncertainty of a silhouette edge."""
+    gh, gw = zc.shape
+    n_in = 0
+    bad = 0
+    for k in range(ii.shape[0]):
+        i = ii[k]
+        j = jj[k]
+        if i < 0:
+            continue
+        n_in += 1
+        seen_past = True
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a = i + di
+                b = j + dj
+                if a < 0 or b < 0 or a >= gh or b >= gw:
+                    continue
+                if valid[a, b] and zc[a, b] <= zs[k] + tol:
+                    seen_past = False
+        if seen_past:
+            bad += 1
+    return bad / n_in if n_in > 0 else 0.0
+
+
+class ObstacleCompleter:
+    """Adds the hidden backs of the obstacle components (fitted solid models)."""
+
+    def __init__(self, config: CompletionConfig | None = None, noise_sigma=None,
+                 projector: GridProjector | None = None) -> None:
         self.config = config or CompletionConfig()
         # expected per-point depth noise [m] at depth z (sensor noise + quantisation)
         self._noise = noise_sigma or (lambda z: 0.0012 + 0.0019 * (z - 0.4) ** 2
                                       + 0.0009 * z ** 2)
+        self.projector = projector
         self.last_kinds: list[str] = []
         self._rng = np.random.default_rng(0)
 
     def complete(self, point_labels: np.ndarray, pts: np.ndarray, valid: np.ndarray,
                  zc: np.ndarray, cam_origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Obstacle points, their radii [m] and whether each is a (noise-free) model
-        sample ((M, 3), (M,), (M,) bool): the visible points
-        (radius 0) plus, per completed component, its model (capsule: axis samples with
-        the capsule radius; box: surface samples; otherwise the reflected points).
-        ``zc`` is the camera depth grid [m], ``cam_origin`` the Kinect position (robot
-        frame)."""
+        sample ((M, 3), (M,), (M,) bool): the visible points (radius 0), per completed
+        component its model (capsule/sphere: axis samples with the radius; box: surface
+        samples; rim: the reflected points). ``zc`` is the camera depth grid [m],
+        ``cam_origin`` the Kinect position (robot frame). Without a projector the
+        free-space check is skipped."""
         cfg = self.config
         visible = pts[point_labels == 2]
         self.last_kinds = []
-        pieces = [(visible, np.zeros(visible.shape[0]))]
+        pieces = [(visible, np.zeros(visible.shape[0]), False)]
         if cfg.enabled and visible.shape[0] > 0:
             comp, n = components(point_labels, pts, valid, cfg.link_distance ** 2)
             for c in range(n):
                 model = self._complete_one(comp, c, pts, valid, zc, cam_origin)
                 if model is not None:
-                    pieces.append(model)
-        exact = np.concatenate([np.full(p.shape[0], i > 0) for i, (p, _) in enumerate(pieces)])
+                    pieces.append((model[0], model[1], True))
+        exact = np.concatenate([np.full(p.shape[0], e) for p, _, e in pieces])
         if len(pieces) == 1:
-            return pieces[0][0], pieces[0][1], exact
-        return (np.vstack([p for p, _ in pieces]), np.concatenate([r for _, r in pieces]), exact)
+            return visible, pieces[0][1], exact
+        return (np.vstack([p for p, _, _ in pieces]), np.concatenate([r for _, r, _ in pieces]), exact)
+
+    # -- self-occlusion: solid models ------------------------------------------------------
+    def _free_ok(self, S: np.ndarray, zc, valid, sig: float) -> bool:
+        if self.projector is None:
+            return True
+        i, j, z = self.projector(S)
+        tol = max(self.config.free_tol, 4.0 * sig)
+        return free_space_violation(i, j, z, zc, valid, tol) <= self.config.free_fraction
 
     def _complete_one(self, comp, c, pts, valid, zc, cam_origin):
         cfg = self.config
@@ -302,41 +434,61 @@ class ObstacleCompleter:
             self.last_kinds.append("small")
             return None
         idx, cut = boundary(comp, c, zc, valid, cfg.occluder_step)
-        # a cut silhouette spoils the spans and the rim, not a curved-surface fit
         whole = idx.size > 0 and cut.mean() <= cfg.max_cut_fraction
         m = P.mean(axis=0)
         view = m - cam_origin
         view /= np.linalg.norm(view)
-        sub = P if P.shape[0] <= cfg.fit_points else P[:: int(np.ceil(P.shape[0] / cfg.fit_points))]
-        a, b, r, rms = fit_swept_segment(sub, view)
         sig = max(cfg.noise_floor, self._noise(float(np.linalg.norm(m - cam_origin))))
-        box, box_frac, box_rms = fit_box_centre(sub, view, self._rng, 2.0 * sig)
-        # a curved model must explain the points to within the noise and stay inside
-        # the visible extent (a fit to a nearly flat patch runs off to huge radii)
-        ext = float(np.max(np.linalg.norm(P - m, axis=1)))
-        curved_ok = (rms < cfg.curved_rms_factor * sig and 0.0 < r <= 1.1 * ext
-                     and max(np.linalg.norm(a - m), np.linalg.norm(b - m)) <= 1.1 * ext
-                     and P.shape[0] >= cfg.min_fit_points)
-        if curved_ok and not (box is not None and box_rms < rms):
-            kind, centre = "curved", 0.5 * (a + b)
-        elif not whole:
+        sub = P if P.shape[0] <= cfg.fit_points else P[:: int(np.ceil(P.shape[0] / cfg.fit_points))]
+        cands = []  # (rms, kind, model points, radii, check samples)
+        if P.shape[0] >= cfg.min_fit_points:
+            rms_lim = cfg.curved_rms_factor * sig
+            cs, rs, rms_s = fit_sphere(sub)
+            a, b, rc, rms_c = fit_swept_segment(sub, view)
+            if rms_s < rms_lim and 0.0 < rs <= cfg.max_radius:
+                cands.append((rms_s, "sphere", cs[None, :], np.array([rs]),
+                              capsule_surface_samples(cs, cs, rs, cfg.check_spacing)))
+            # a capsule only when clearly better than the sphere (a capsule pointing at
+            # the camera has the front of a sphere; its length is then unobserved)
+            if (rms_c < rms_lim and 0.0 < rc <= cfg.max_radius
+                    and rms_c * cfg.sphere_preference < rms_s):
+                k = max(2, int(np.ceil(np.linalg.norm(b - a) / cfg.sample_spacing)) + 1)
+                t = np.linspace(0.0, 1.0, k)[:, None]
+                cands.append((rms_c, "capsule", a + t * (b - a), np.full(k, rc),
+                              capsule_surface_samples(a, b, rc, cfg.check_spacing)))
+        box, box_frac, box_rms, faces = fit_box_centre(sub, view, self._rng, 2.0 * sig)
+        if box is not None and box_frac >= cfg.box_fraction:
+            centre, R, hh = box
+            hh = hh.copy()
+            if faces == 1:
+                # unobserved depth: the prior, shrunk until the silhouette agrees
+                into = R[:, 0] * np.sign((centre - m) @ R[:, 0])
+                face_c = centre - into * hh[0]
+                for f in (1.0, 0.75, 0.5, 0.3, 0.15):
+                    h0 = max(cfg.sample_spacing, f * hh[0])
+                    hb = np.array([h0, hh[1], hh[2]])
+                    cb = face_c + into * h0
+                    if self._free_ok(box_surface_samples(cb, R, hb, cfg.check_spacing), zc, valid, sig):
+                        break
+                centre, hh = cb, hb
+            S = box_surface_samples(centre, R, hh, cfg.sample_spacing)
+            cands.append((box_rms, "box", S, np.zeros(S.shape[0]),
+                          box_surface_samples(centre, R, hh, cfg.check_spacing)))
+        for rms, kind, X, rad, check in sorted(cands, key=lambda x: x[0]):
+            # the solid must lie behind the visible surface and agree with free space
+            if float((check.mean(axis=0) - m) @ view) <= 0.0:
+                continue
+            if not self._free_ok(check, zc, valid, sig):
+                continue
+            self.last_kinds.append(kind)
+            return X, rad
+        if not whole:
             self.last_kinds.append("occluded")
             return None
-        elif box is not None and box_frac >= cfg.box_fraction:
-            kind, centre = "box", box[0]
-        else:
-            kind, centre = "rim", pts.reshape(-1, 3)[idx].mean(axis=0)
-        # the centre must lie behind the visible surface, as seen from the camera
+        centre = pts.reshape(-1, 3)[idx].mean(axis=0)
         if float((centre - m) @ view) <= 0.0:
             self.last_kinds.append("rejected")
             return None
-        self.last_kinds.append(kind)
-        if kind == "curved":
-            k = max(2, int(np.ceil(np.linalg.norm(b - a) / cfg.sample_spacing)) + 1)
-            t = np.linspace(0.0, 1.0, k)[:, None]
-            return a + t * (b - a), np.full(k, r)
-        if kind == "box":
-            S = box_surface_samples(box[0], box[1], box[2], cfg.sample_spacing)
-            return S, np.zeros(S.shape[0])
+        self.last_kinds.append("rim")
         M = 2.0 * centre - P
         return M, np.zeros(M.shape[0])

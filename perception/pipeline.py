@@ -15,10 +15,13 @@ from typing import Sequence
 import numpy as np
 
 from common.errors import ConfigError
-from perception.collision_points import (CollisionConfig,
-                                         CollisionPointFinder)
+from perception.collision_points import CollisionConfig, CollisionPointFinder
 from perception.kinect import Intrinsics, pixel_rays
-from perception.obstacle_completion import CompletionConfig, ObstacleCompleter
+from perception.obstacle_completion import (
+    CompletionConfig,
+    GridProjector,
+    ObstacleCompleter,
+)
 from perception.self_identification import SelfIdConfig, SelfIdentifier
 from perception.superpixels import SuperpixelConfig, SuperpixelSegmenter
 
@@ -89,7 +92,8 @@ class FramePipeline:
         self.segmenter = SuperpixelSegmenter(self.config.superpixels)
         self.self_id = SelfIdentifier(self.config.self_id)
         self.finder = CollisionPointFinder(self.config.collision)
-        self.completer = ObstacleCompleter(self.config.completion)
+        self.completer = ObstacleCompleter(self.config.completion,
+                                          projector=GridProjector(T, intrinsics, s))
         self.last_point_labels: np.ndarray | None = None
         self.last_points: np.ndarray | None = None
 

@@ -81,11 +81,11 @@ def test_accuracy_sweep_against_exact_geometry():
     next to a random right-arm link in a random direction, d_true uniform in
     0.03..0.6 m, arm in random postures around the natural one.
 
-    Target (issue): |d_est - d_true| <= 0.02 m at the 95th percentile. A single depth
-    view cannot measure parts of an obstacle the robot hides from it, so the target is
-    asserted on the samples with <= 10 % of the obstacle hidden by the robot; over all
-    seen samples the bound asserted is 0.03 m. Also: >= 95 % of unoccluded obstacles
-    are seen, median error <= 6 mm."""
+    Target (issue): |d_est - d_true| <= 0.02 m at the 95th percentile over all seen
+    samples (obstacle completion fits solids to what the single Kinect sees). Parts the
+    robot hides from the Kinect cannot be measured, so on the samples with <= 10 % of
+    the obstacle hidden by the robot the median is also bounded (<= 6 mm) and >= 95 %
+    of them must be seen."""
     samples = accuracy_sweep(150, seed=0)
     clear = summarize(samples, max_occluded=0.1)
     everything = summarize(samples)
@@ -93,4 +93,4 @@ def test_accuracy_sweep_against_exact_geometry():
     assert clear["seen_fraction"] >= 0.95
     assert clear["abs_err_p50_m"] <= 0.006
     assert clear["abs_err_p95_m"] <= 0.02, clear
-    assert everything["abs_err_p95_m"] <= 0.03, everything
+    assert everything["abs_err_p95_m"] <= 0.02, everything

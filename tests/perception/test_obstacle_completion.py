@@ -1,0 +1,96 @@
+"""Obstacle completion: primitive fits, the free-space check, completed distances."""
+import numpy as np
+import pytest
+
+from perception.kinect import KinectConfig, SyntheticKinect
+from perception.obstacle_completion import (
+    GridProjector,
+    capsule_surface_samples,
+    fit_sphere,
+    free_space_violation,
+)
+from perception.pipeline import FramePipeline
+
+
+def test_fit_sphere_recovers_a_noisy_cap():
+    """A 0.08 m sphere seen as a 60 deg cap with 2 mm noise: centre within 5 mm, radius
+    within 3 mm (seeded)."""
+    rng = np.random.default_rng(3)
+    c, r = np.array([0.7, -0.4, 0.3]), 0.08
+    u = rng.standard_normal((400, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    u = u[u[:, 0] > 0.5]  # the cap facing +x
+    P = c + r * u + rng.normal(0.0, 0.002, (len(u), 3))
+    cf, rf, rms = fit_sphere(P)
+    assert np.linalg.norm(cf - c) < 0.005 and abs(rf - r) < 0.003 and rms < 0.003
+
+
+def test_capsule_surface_samples_lie_on_the_surface():
+    a, b, r = np.zeros(3), np.array([0.0, 0.0, 0.2]), 0.05
+    S = capsule_surface_samples(a, b, r, 0.01)
+    t = np.clip(S[:, 2] / 0.2, 0.0, 1.0)
+    d = np.linalg.norm(S - t[:, None] * b, axis=1)
+    assert np.allclose(d, r, atol=1e-9) and S[:, 2].min() == pytest.approx(-r, abs=2e-3)
+
+
+def _scene(obs):
+    from common.kinematics import skeleton
+    from common.robot_model import NATURAL_POSTURE
+    cam = SyntheticKinect(KinectConfig(seed=1))
+    caps = skeleton(NATURAL_POSTURE)
+    return cam, cam.true_depth(caps, obs)[::2, ::2]
+
+
+def test_free_space_check_rejects_a_model_larger_than_what_is_seen():
+    """The true sphere agrees with the image; one 1.6x as large covers pixels where the
+    camera sees past it."""
+    ball = [{"name": "b", "shape": "sphere", "size": (0.08, 0, 0), "pos": (0.9, -0.9, 0.3),
+             "quat": (1, 0, 0, 0)}]
+    cam, z = _scene(ball)
+    proj = GridProjector(cam.T_robot_kinect, cam.intrinsics, 2)
+    c = np.array(ball[0]["pos"])
+    for r, ok in ((0.08, True), (0.13, False)):
+        i, j, zs = proj(capsule_surface_samples(c, c, r, 0.012))
+        assert (i >= 0).all()
+        frac = free_space_violation(i, j, zs, z, z > 0, 0.02)
+        assert (frac <= 0.03) == ok, (r, frac)
+
+
+@pytest.mark.parametrize("shape,size,quat", [
+    ("sphere", (0.09, 0, 0), (1, 0, 0, 0)),
+    ("box", (0.07, 0.05, 0.08), (0.9, 0.3, 0.2, 0.25)),
+    ("capsule", (0.05, 0.09, 0), (0.7, 0.0, 0.7, 0.0)),
+])
+def test_obstacle_between_camera_and_arm_is_completed(shape, size, quat):
+    """An obstacle on the camera side of the arm: the Kinect sees only the side facing
+    away from the arm. Without completion d is overestimated by about the obstacle's
+    thickness (asserted > 0.03 m, so the case is a real test); with it |error| <= 0.02 m."""
+    from dataclasses import replace
+
+    from common.kinematics import skeleton
+    from common.robot_model import NATURAL_POSTURE
+    from perception.obstacle_completion import CompletionConfig
+    from perception.pipeline import PipelineConfig, arm_chain
+    cam = SyntheticKinect(KinectConfig(seed=2))
+    caps = skeleton(NATURAL_POSTURE)
+    J, _ = arm_chain(caps, "right")
+    pa = 0.5 * (J[3] + J[4])
+    to_cam = cam.T_robot_kinect[:3, 3] - pa
+    to_cam /= np.linalg.norm(to_cam)
+    right = [i for i, c in enumerate(caps) if str(c[3]).startswith("right_")]
+    off, d_true = 0.35, None
+    for _ in range(8):  # place it 0.15 m from the arm along the view ray
+        obs = [{"name": "o", "shape": shape, "size": size, "pos": tuple(pa + to_cam * off),
+                "quat": quat}]
+        cam._pose_scene(caps, obs)
+        d_true = min(cam.true_distance(i, 0) for i in right)
+        off += 0.15 - d_true
+    res = {}
+    for on in (False, True):
+        cfg = PipelineConfig(completion=replace(CompletionConfig(), enabled=on))
+        pl = FramePipeline(cam.T_robot_kinect, cam.intrinsics, cfg)
+        for _ in range(3):
+            r = pl.process(cam.render(caps, obs).depth_mm, caps, arms=("right",))
+        res[on] = r.arms["right"].d
+    assert res[False] - d_true > 0.03
+    assert abs(res[True] - d_true) <= 0.02, (res, d_true, pl.completer.last_kinds)

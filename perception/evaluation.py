@@ -33,10 +33,47 @@ def _rand_quat(rng) -> tuple:
     return tuple(q / np.linalg.norm(q))
 
 
+def _default_obstacle(rng) -> tuple[str, tuple, tuple]:
+    """Sphere r 0.04-0.12 m, box half-sizes 0.03-0.10 m, capsule r 0.03-0.07 m and
+    half-length 0.04-0.12 m, equally likely, random orientation."""
+    shape = str(rng.choice(["sphere", "box", "capsule"]))
+    if shape == "sphere":
+        return shape, (rng.uniform(0.04, 0.12), 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
+    if shape == "box":
+        return shape, tuple(rng.uniform(0.03, 0.10, 3)), _rand_quat(rng)
+    return shape, (rng.uniform(0.03, 0.07), rng.uniform(0.04, 0.12), 0.0), _rand_quat(rng)
+
+
+def _varied_obstacle(rng) -> tuple[str, tuple, tuple]:
+    """A wider mix than the default sweep's: small and large boxes, thin plates, thin
+    rods, spheres 0.02-0.18 m, short fat capsules (a cross-check that completion is not
+    fitted to one size range)."""
+    kind = rng.choice(["sphere", "box", "plate", "rod", "capsule", "bigbox"],
+                      p=[0.15, 0.2, 0.15, 0.15, 0.15, 0.2])
+    if kind == "sphere":
+        return "sphere", (rng.uniform(0.02, 0.18), 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
+    if kind == "box":
+        return "box", tuple(rng.uniform(0.015, 0.08, 3)), _rand_quat(rng)
+    if kind == "bigbox":
+        return "box", tuple(rng.uniform(0.06, 0.18, 3)), _rand_quat(rng)
+    if kind == "plate":
+        s = rng.uniform(0.05, 0.16, 3)
+        s[rng.integers(3)] = rng.uniform(0.005, 0.02)
+        return "box", tuple(s), _rand_quat(rng)
+    if kind == "rod":
+        return "capsule", (rng.uniform(0.01, 0.03), rng.uniform(0.08, 0.25), 0.0), _rand_quat(rng)
+    return "capsule", (rng.uniform(0.04, 0.10), rng.uniform(0.02, 0.15), 0.0), _rand_quat(rng)
+
+
 def accuracy_sweep(n: int = 150, seed: int = 0, d_range=(0.03, 0.6),
                    kinect: KinectConfig | None = None,
-                   pipeline: PipelineConfig | None = None, frames: int = 3) -> list[SweepSample]:
-    """``n`` samples of (true, estimated) arm-obstacle distance, seeded."""
+                   pipeline: PipelineConfig | None = None, frames: int = 3,
+                   mix: str = "default") -> list[SweepSample]:
+    """``n`` samples of (true, estimated) arm-obstacle distance, seeded. ``mix`` is
+    "default" (spheres 0.04-0.12 m, boxes 0.03-0.10 m half-sizes, capsules) or "varied"
+    (see ``_varied_obstacle``)."""
+    if mix not in ("default", "varied"):
+        raise ValueError(f"mix must be 'default' or 'varied', got {mix!r}")
     from common.kinematics import skeleton
     from common.robot_model import JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE
 
@@ -53,13 +90,7 @@ def accuracy_sweep(n: int = 150, seed: int = 0, d_range=(0.03, 0.6),
         pa = J[seg] + rng.uniform(0.1, 0.9) * (J[seg + 1] - J[seg])
         nrm = rng.standard_normal(3)
         nrm /= np.linalg.norm(nrm)
-        shape = str(rng.choice(["sphere", "box", "capsule"]))
-        if shape == "sphere":
-            size, quat = (rng.uniform(0.04, 0.12), 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
-        elif shape == "box":
-            size, quat = tuple(rng.uniform(0.03, 0.10, 3)), _rand_quat(rng)
-        else:
-            size, quat = (rng.uniform(0.03, 0.07), rng.uniform(0.04, 0.12), 0.0), _rand_quat(rng)
+        shape, size, quat = (_varied_obstacle if mix == "varied" else _default_obstacle)(rng)
         target = rng.uniform(*d_range)
         off = R[seg] + target + 0.08
         for _ in range(8):  # move along the direction until the true distance is the target

@@ -11,11 +11,25 @@ on SIGINT/SIGTERM, ``node.done()`` or a duration, and close the bus.
 Jitter is the tick-period jitter |Δt_start − period|; an overrun is a tick that started
 more than 1 ms after its deadline. Both go into every heartbeat (window since the previous
 heartbeat) and into the returned metrics (whole run).
+
+A real-time process is one Python interpreter shared by the tick loop and the transport's
+callback threads, so :func:`tune_interpreter` (called by :class:`RealtimeHost` and by
+``common.zenoh_bus`` when a session opens) keeps two interpreter-wide pauses short:
+
+* the GIL switch interval (CPython's default 5 ms): a Zenoh callback that arrives while
+  the loop runs Python or a GIL-holding C/numba call waits for it, and the callback's
+  receive stamp with it; at 0.5 ms it waits at most that long past the current C call;
+* the cyclic garbage collector: a full collection walks every tracked object, ~20 ms
+  once MuJoCo, Pinocchio and numba are imported. ``gc.freeze()`` after start-up moves
+  those objects out of its way (they live for the whole process anyway); collections
+  that still happen in the loop are timed and reported (``gc_*`` in the metrics).
 """
 from __future__ import annotations
 
+import gc
 import logging
 import signal
+import sys
 import threading
 import time
 from collections import Counter
@@ -52,6 +66,57 @@ class Histogram:
         if n == 0:
             return 0.0
         return float(np.searchsorted(np.cumsum(self.counts), q / 100.0 * n, side="left"))
+
+
+SWITCH_INTERVAL_S = 0.0005  # [s] GIL switch interval of real-time processes (CPython default 0.005)
+
+
+def tune_interpreter(switch_interval_s: float = SWITCH_INTERVAL_S, *, freeze_gc: bool = True) -> None:
+    """Shorten the GIL switch interval (never lengthen it) and, with ``freeze_gc``, move every
+    object alive now into the collector's permanent generation. Idempotent; call it again
+    after allocating long-lived state (a node's models) to freeze that too."""
+    if sys.getswitchinterval() > switch_interval_s:
+        sys.setswitchinterval(switch_interval_s)
+        log.debug("GIL switch interval set to %.2f ms", switch_interval_s * 1e3)
+    if freeze_gc:
+        gc.collect()  # what is garbage already should not be frozen
+        gc.freeze()
+
+
+class GcPauses:
+    """Times the garbage collector's runs (gc.callbacks) while installed: count and the
+    longest pause per generation [ms]. Every thread stops while one runs."""
+
+    def __init__(self) -> None:
+        self.count = [0, 0, 0]
+        self.max_ms = [0.0, 0.0, 0.0]
+        self.total_ms = 0.0
+        self._t = 0
+
+    def _cb(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._t = time.perf_counter_ns()
+            return
+        g = int(info.get("generation", 2))
+        ms = (time.perf_counter_ns() - self._t) / 1e6
+        self.count[g] += 1
+        self.total_ms += ms
+        if ms > self.max_ms[g]:
+            self.max_ms[g] = ms
+
+    def __enter__(self) -> "GcPauses":
+        gc.callbacks.append(self._cb)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        try:
+            gc.callbacks.remove(self._cb)
+        except ValueError:
+            pass
+
+    def metrics(self) -> dict:
+        return {"gc_collections": list(self.count), "gc_max_ms": list(self.max_ms),
+                "gc_total_ms": self.total_ms}
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -98,6 +163,7 @@ class RealtimeHost:
         self._step = Histogram()
         self._t_start: int | None = None
         self._t_end: int | None = None
+        self.gc = GcPauses()
 
     # -- control ----------------------------------------------------------------------
     def request_stop(self, reason: str = "requested") -> None:
@@ -158,7 +224,9 @@ class RealtimeHost:
                      f"{self.duration_s} s" if self.duration_s is not None else "until stopped")
             self.host.start(bus.now_ns())
             started = True
-            self._loop()
+            tune_interpreter()  # after start: the node's long-lived state is frozen too
+            with self.gc:
+                self._loop()
         except BaseException as exc:
             if self.stop_reason is None:
                 self.stop_reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else "error"
@@ -258,6 +326,8 @@ class RealtimeHost:
             "step_p50_us": self._step.percentile(50),
             "step_p99_us": self._step.percentile(99),
             "heartbeats": self.heartbeats,
+            "switch_interval_ms": sys.getswitchinterval() * 1e3,
+            **self.gc.metrics(),
             "published": host_stats.get("published", {}),
             "subscriptions": host_stats.get("subscriptions", {}),
             "rejected": dict(by_reason),  # reason -> count

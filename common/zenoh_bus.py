@@ -5,6 +5,11 @@ publishing stamps and encodes (common.bus.Publisher), every subscription and tap
 each payload with its receive time, a session receives its own publications. Payloads
 arrive on Zenoh's threads; :meth:`Subscription.push` is thread-safe and only queues
 bytes, so decoding happens on the node's thread at its tick.
+
+A callback runs Python, so it needs the GIL; its receive stamp is taken once it has it.
+:meth:`ZenohBus.open` therefore tunes the interpreter for real time
+(``common.realtime.tune_interpreter``: 0.5 ms GIL switch interval instead of 5 ms, the
+start-up objects frozen out of the garbage collector's way), for every process on the bus.
 """
 from __future__ import annotations
 
@@ -56,6 +61,8 @@ class ZenohBus(Bus):
                 hint = "; a client needs a router: start `telerobot router` (or point --connect at one)"
             raise BusError(f"could not open a Zenoh session ({netconfig.describe()}): {exc}{hint}") from None
         log.info("zenoh session %s open (%s)", session.info.zid(), netconfig.describe())
+        from common.realtime import tune_interpreter
+        tune_interpreter()
         return cls(session, netconfig.robot)
 
     # -- Bus ------------------------------------------------------------------------

@@ -102,6 +102,36 @@ def test_done_stops_and_errors_propagate_after_a_clean_stop():
     assert "error" in kinds and kinds[-1] == "stop" and node.stopped
 
 
+def test_tune_interpreter_and_gc_pause_accounting():
+    import gc
+
+    from common.realtime import SWITCH_INTERVAL_S, GcPauses, tune_interpreter
+    old = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.005)
+        keep = [[i] for i in range(1000)]  # long-lived, GC-tracked
+        tune_interpreter()
+        assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+        assert gc.get_freeze_count() >= len(keep)
+        tune_interpreter(0.002)  # never lengthens it
+        assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+        with GcPauses() as p:
+            gc.collect(0)
+            gc.collect(2)
+        gc.collect()
+        assert p.count[0] >= 1 and p.count[2] >= 1 and sum(p.count) == sum(p.metrics()["gc_collections"])
+        assert p.max_ms[2] > 0 and p.total_ms >= p.max_ms[2]
+        assert p._cb not in gc.callbacks  # uninstalled on exit
+    finally:
+        sys.setswitchinterval(old)
+
+
+def test_metrics_report_switch_interval_and_gc():
+    m = RealtimeHost(Echo(ticks_to_done=5), InProcessBus(), handle_signals=False).run()
+    assert m["switch_interval_ms"] <= 0.5 + 1e-9
+    assert len(m["gc_collections"]) == 3 and len(m["gc_max_ms"]) == 3 and m["gc_total_ms"] >= 0
+
+
 def test_request_stop_from_another_thread():
     host = RealtimeHost(Echo(), InProcessBus(), handle_signals=False)
     threading.Timer(0.2, host.request_stop).start()

@@ -171,6 +171,21 @@ def test_tap_sees_relative_topics_of_its_robot_only():
         assert all(isinstance(d, bytes) and r > 0 for _, d, r in taps)
 
 
+def test_open_shortens_the_gil_switch_interval_and_never_lengthens_it():
+    # the callbacks' receive stamps wait for the GIL: a session opens with it at 0.5 ms at most
+    from common.realtime import SWITCH_INTERVAL_S
+    old = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.005)
+        with open_bus(server_conf(free_port())):
+            assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+        sys.setswitchinterval(0.0001)
+        with open_bus(server_conf(free_port())):
+            assert sys.getswitchinterval() == pytest.approx(0.0001)
+    finally:
+        sys.setswitchinterval(old)
+
+
 def test_closed_bus_refuses_and_close_is_idempotent():
     port = free_port()
     bus = open_bus(server_conf(port))

@@ -31,6 +31,12 @@ def register(subparsers) -> None:
                    help="relative key expression(s), comma-separated, e.g. 'slave/*,master/command'")
     p.add_argument("--start", type=float, default=0.0, metavar="S", help="start S seconds after the first message")
     p.add_argument("--end", type=float, default=None, metavar="S", help="stop S seconds after the first message")
+    p.add_argument("--spin-us", type=float, default=200.0, metavar="US",
+                   help="sleep until US microseconds before a message is due, then poll the clock "
+                        "(default 200; 0: sleep only, least CPU)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="PRIO",
+                   help="run the replayer SCHED_FIFO at PRIO (1-99; needs root or CAP_SYS_NICE): its wake-ups "
+                        "then never wait behind other processes (stalls of the whole machine remain)")
     p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
                    help="wait up to S seconds for a subscriber of the replayed topics before starting "
                         "(default 2; 0: start at once)")
@@ -103,11 +109,22 @@ def _wait_for_subscribers(bus, topics: list[str], timeout_s: float) -> bool:
     return False
 
 
+def _set_rt_priority(prio: int) -> None:
+    if not 1 <= prio <= 99:
+        raise ConfigError(f"--rt-priority must be 1..99, got {prio}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except (PermissionError, OSError) as exc:
+        raise ConfigError(f"--rt-priority {prio}: SCHED_FIFO not permitted here ({exc}); "
+                          "run as root or with CAP_SYS_NICE, or leave the option out") from None
+
+
 def run(args) -> int:
     from common.recording import read_recording
     from telerobot.replay import ReplayConfig, Replayer, resimulate
 
-    config = ReplayConfig(rate=args.rate, loop=args.loop, topics=args.topics, start_s=args.start, end_s=args.end)
+    config = ReplayConfig(rate=args.rate, loop=args.loop, topics=args.topics, start_s=args.start, end_s=args.end,
+                          spin_us=args.spin_us)
     if args.wait_subscribers < 0:
         raise ConfigError(f"--wait-subscribers must be >= 0 s, got {args.wait_subscribers!r}")
     rec = read_recording(args.file)
@@ -125,6 +142,8 @@ def run(args) -> int:
     from common.netconfig import NetConfig
     from common.zenoh_bus import open_bus
 
+    if args.rt_priority is not None:
+        _set_rt_priority(args.rt_priority)  # before the session: its threads inherit the policy
     net = NetConfig.from_args(args)
     with open_bus(net) as bus:
         rp = Replayer(rec, bus, config, progress=_progress_printer())
@@ -144,6 +163,9 @@ def run(args) -> int:
                 signal.signal(s, h)
     if sys.stderr.isatty():
         sys.stderr.write("\n")
+    tm = st.timing()
+    print(f"send lateness against the schedule: p50 {tm['late_p50_ms']:.3f} ms, p99 {tm['late_p99_ms']:.3f} ms, "
+          f"max {tm['late_max_ms']:.3f} ms, within 5 ms {100 * tm['within_5ms']:.2f} %", file=sys.stderr)
     print(f"replayed {st.total} messages in {st.wall_s:.3f} s ({st.passes} pass{'es' if st.passes != 1 else ''}"
           f"{', stopped' if st.stopped else ''}; worst lateness {st.max_late_ms:.2f} ms): "
           + ", ".join(f"{t} {n}" for t, n in sorted(st.sent.items())), file=sys.stderr, flush=True)

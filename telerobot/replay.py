@@ -5,12 +5,22 @@
 so a subscriber sees the same inter-arrival times the recorder saw. Pausing shifts the
 schedule by the time spent paused. The loop is separate from the CLI (`cmd_replay`).
 
+Timing: a reader thread decompresses and parses ahead of the sender; the sender sleeps
+until ``spin_us`` before a message is due and then polls the clock, so the usual error is
+the clock read, not the sleep's wake-up latency (~0.1 ms here). During a pass the garbage
+collector is off (nothing replayed forms cycles; it runs between passes) and the GIL
+switch interval is 0.2 ms, so neither a collection nor the reader holds the sender back.
+What none of this removes is the process (or, on a shared VM, the whole machine) not
+running at all: :class:`ReplayStats` keeps the distribution of the send lateness so a
+run says how often that happened.
+
 :func:`resimulate` feeds the recorded operator commands and collision info into a fresh
 in-process slave (``telerobot.runtime.resimulate``) and compares the new joint angles
 with the recorded ones.
 """
 from __future__ import annotations
 
+import gc
 import logging
 import queue
 import sys
@@ -49,7 +59,11 @@ def _chunks_match(pat: list[str], top: list[str]) -> bool:
 
 
 READ_AHEAD = 20_000  # messages decoded ahead of the sender (~15 MB of slave/state)
+PREFILL_S = 2.0  # [s] at most this long, let the reader fill its queue before the first send
+SWITCH_INTERVAL_S = 0.0002  # [s] GIL switch interval during a pass: the sender waits at most this for the reader
 _END = object()
+_LATE_BUCKET_US = 10  # [µs] resolution of the lateness histogram
+_LATE_BUCKETS = 100_000  # up to 1 s; later sends land in the last bucket
 
 
 def topic_matches(pattern: str, topic: str) -> bool:
@@ -69,6 +83,7 @@ class ReplayConfig:
     topics: str = "**"  # relative key expression(s), comma-separated
     start_s: float = 0.0  # [s] from the first message of the recording
     end_s: float | None = None  # [s] from the first message; None = to the end
+    spin_us: float = 200.0  # [µs] sleep until this long before a message is due, then poll the clock
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rate, (int, float)) and np.isfinite(self.rate) and self.rate > 0):
@@ -77,6 +92,8 @@ class ReplayConfig:
             raise ConfigError(f"--start must be >= 0 s, got {self.start_s!r}")
         if self.end_s is not None and not self.end_s > self.start_s:
             raise ConfigError(f"--end ({self.end_s!r} s) must be after --start ({self.start_s!r} s)")
+        if not (isinstance(self.spin_us, (int, float)) and 0 <= self.spin_us <= 100_000):
+            raise ConfigError(f"--spin-us must be between 0 and 100000 µs, got {self.spin_us!r}")
         if not self.topics.strip():
             raise ConfigError("--topics is empty; e.g. '**', 'slave/*', 'master/command,perception/*'")
 
@@ -88,10 +105,44 @@ class ReplayStats:
     wall_s: float = 0.0
     max_late_ms: float = 0.0  # worst lateness of a send against its schedule (pauses excluded)
     stopped: bool = False
+    # lateness of each send against its schedule, 10 µs buckets (the first message of a pass,
+    # sent at once, counts as 0)
+    late_hist: list = field(default_factory=lambda: [0] * (_LATE_BUCKETS + 1))
 
     @property
     def total(self) -> int:
         return sum(self.sent.values())
+
+    def add_late(self, late_ns: int) -> None:
+        b = late_ns // (_LATE_BUCKET_US * 1000)
+        self.late_hist[b if b < _LATE_BUCKETS else _LATE_BUCKETS] += 1
+        ms = late_ns / 1e6
+        if ms > self.max_late_ms:
+            self.max_late_ms = ms
+
+    def late_percentile_ms(self, q: float) -> float:
+        """Upper edge [ms] of the bucket holding the q-th percentile of send lateness."""
+        n = sum(self.late_hist)
+        if n == 0:
+            return 0.0
+        need, acc = q / 100.0 * n, 0
+        for i, c in enumerate(self.late_hist):
+            acc += c
+            if acc >= need and c:
+                if i == _LATE_BUCKETS:  # the overflow bucket: only the max is known
+                    return self.max_late_ms
+                return min((i + 1) * _LATE_BUCKET_US / 1e3, self.max_late_ms)
+        return self.max_late_ms
+
+    def within_ms(self, limit_ms: float) -> float:
+        """Fraction of sends less than ``limit_ms`` late (to the 10 µs bucket)."""
+        n = sum(self.late_hist)
+        k = int(limit_ms * 1000 // _LATE_BUCKET_US)
+        return sum(self.late_hist[:k]) / n if n else 1.0
+
+    def timing(self) -> dict:
+        return {"late_p50_ms": self.late_percentile_ms(50), "late_p99_ms": self.late_percentile_ms(99),
+                "late_max_ms": self.max_late_ms, "within_5ms": self.within_ms(5.0)}
 
 
 Progress = Callable[[float, float, int, bool], None]  # (position [s], span [s], sent, paused)
@@ -153,11 +204,22 @@ class Replayer:
     def run(self) -> ReplayStats:
         wall_start = self._clock()
         st = self.stats
-        while not self._stop.is_set():
-            self._one_pass()
-            st.passes += 1
-            if not self.config.loop:
-                break
+        gc_was_enabled = gc.isenabled()
+        try:
+            while not self._stop.is_set():
+                gc.collect()  # between passes, not while messages are due
+                gc.disable()
+                try:
+                    self._one_pass()
+                finally:
+                    if gc_was_enabled:
+                        gc.enable()
+                st.passes += 1
+                if not self.config.loop:
+                    break
+        finally:
+            if gc_was_enabled:
+                gc.enable()
         st.stopped = self._stop.is_set()
         st.wall_s = (self._clock() - wall_start) / 1e9
         if self.progress is not None and not st.stopped:
@@ -187,8 +249,12 @@ class Replayer:
         stop = threading.Event()
         reader = threading.Thread(target=self._read_ahead, args=(q, stop), name="replay-reader", daemon=True)
         old_interval = sys.getswitchinterval()
-        sys.setswitchinterval(min(old_interval, 0.0005))  # the sender gets the GIL back within 0.5 ms
+        sys.setswitchinterval(min(old_interval, SWITCH_INTERVAL_S))
         reader.start()
+        # let the reader get ahead before the schedule starts (sleeping: it has the GIL to itself)
+        deadline = time.monotonic() + PREFILL_S
+        while reader.is_alive() and q.qsize() < READ_AHEAD - 1 and time.monotonic() < deadline:
+            time.sleep(0.002)
         try:
             while True:
                 item = q.get()
@@ -202,6 +268,8 @@ class Replayer:
 
     def _one_pass(self) -> None:
         rate, clock, st = self.config.rate, self._clock, self.stats
+        spin_ns = int(self.config.spin_us * 1000)
+        stop, resume, send = self._stop, self._resume, self.bus.send_raw
         base: int | None = None  # wall time [ns] at which log time t0 is due
         next_progress = 0
         for topic, log_ns, _pub_ns, data in self._messages():
@@ -209,30 +277,30 @@ class Replayer:
                 continue
             if self.t1 is not None and log_ns > self.t1:
                 break
-            now = clock()
             if base is None:
-                base = now - int((log_ns - self.t0) / rate)  # the first message goes at once
+                base = clock() - int((log_ns - self.t0) / rate)  # the first message goes at once
             due = base + int((log_ns - self.t0) / rate)
             while True:
-                if self._stop.is_set():
+                if stop.is_set():
                     return
-                if not self._resume.is_set():
+                if not resume.is_set():
                     paused_at = clock()
                     self._report(log_ns, True)
-                    while not self._resume.wait(0.25):
+                    while not resume.wait(0.25):
                         self._report(log_ns, True)
                     base += clock() - paused_at
                     due = base + int((log_ns - self.t0) / rate)
                 now = clock()
                 wait = due - now
                 if wait <= 0:
-                    break
-                time.sleep(min(wait, 100_000_000) / 1e9)  # wake up for pause/stop at least 10x/s
-            self.bus.send_raw(topic, data)
+                    break  # due (messages due at the same instant go back to back from here)
+                if wait > spin_ns:
+                    # wake up spin_ns early (and for pause/stop at least 10x/s) ...
+                    time.sleep(min(wait - spin_ns, 100_000_000) / 1e9)
+                # ... then poll the clock until due
+            send(topic, data)
             st.sent[topic] += 1
-            late_ms = (now - due) / 1e6
-            if late_ms > st.max_late_ms:
-                st.max_late_ms = late_ms
+            st.add_late(now - due)
             if now >= next_progress:
                 self._report(log_ns, False)
                 next_progress = now + self.progress_every_ns

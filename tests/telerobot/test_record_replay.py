@@ -376,6 +376,48 @@ def test_replayer_topics_window_rate_loop_pause(tmp_path):
         ReplayConfig(start_s=2, end_s=1)
 
 
+def test_replay_send_lateness_distribution():
+    from telerobot.replay import ReplayStats
+    st = ReplayStats()
+    assert st.timing() == {"late_p50_ms": 0.0, "late_p99_ms": 0.0, "late_max_ms": 0.0, "within_5ms": 1.0}
+    for _ in range(97):
+        st.add_late(3_000)  # 3 µs
+    st.add_late(4_990_000)  # 4.99 ms: within
+    st.add_late(7_000_000)  # 7 ms
+    st.add_late(2_000_000_000)  # 2 s: past the histogram, still the max
+    t = st.timing()
+    assert t["late_p50_ms"] == pytest.approx(0.01) and t["within_5ms"] == pytest.approx(0.98)
+    assert 7.0 <= t["late_p99_ms"] <= 7.01 and t["late_max_ms"] == pytest.approx(2000.0)
+    assert st.late_percentile_ms(100) == pytest.approx(2000.0)
+
+
+def test_replayer_collector_off_during_a_pass_and_restored(tmp_path):
+    import gc
+    from common.errors import ConfigError
+    from telerobot.replay import ReplayConfig, Replayer
+    rec = _small_recording(tmp_path / "s.mcap", n=40)
+
+    class GcBus(_ListBus):
+        def send_raw(self, topic, data):
+            super().send_raw(topic, data)
+            self.gc_on.append(gc.isenabled())
+    for spin in (0.0, 200.0):
+        bus = GcBus()
+        bus.gc_on = []
+        assert gc.isenabled()
+        st = Replayer(rec, bus, ReplayConfig(rate=10.0, spin_us=spin)).run()
+        assert [s for _, s, _ in bus.sent] == list(range(1, 41)) and not any(bus.gc_on)
+        assert gc.isenabled() and sum(st.late_hist) == 40
+    gc.disable()
+    try:
+        Replayer(rec, _ListBus(), ReplayConfig(rate=10.0)).run()
+        assert not gc.isenabled()  # the caller's setting is kept
+    finally:
+        gc.enable()
+    with pytest.raises(ConfigError, match="--spin-us"):
+        ReplayConfig(spin_us=-1)
+
+
 def test_resimulate_hook_compares_q(tmp_path, monkeypatch):
     from telerobot import replay, runtime
     rec = _small_recording(tmp_path / "s.mcap")

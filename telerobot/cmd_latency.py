@@ -55,9 +55,17 @@ def register(subparsers) -> None:
     p.add_argument("--recording", metavar="FILE", default=None, help="print latency_stats of FILE and exit")
     p.add_argument("--probe", action="store_true",
                    help="measure the loopback one-way latency with nothing injected (2000 master/command "
-                        "at 100 Hz between two processes), print p50/p99/max and exit")
+                        "at 100 Hz between two processes), print p50/p99/max and, measured meanwhile, "
+                        "how late a bare process sleeping to 1 ms deadlines wakes (the machine's floor), and exit")
     p.add_argument("--rt-priority", type=int, default=None, metavar="PRIO",
                    help="with --probe: run both ends SCHED_FIFO at PRIO (root)")
+    p.add_argument("--busy-us", type=float, default=0.0, metavar="US",
+                   help="with --probe: the receiving process's main thread runs 1 kHz ticks holding the GIL "
+                        "US microseconds each (as a node's step does) while it receives")
+    p.add_argument("--switch-interval-ms", type=float, default=None, metavar="MS",
+                   help="with --probe: the receiver's GIL switch interval (default: the real-time 0.5 ms; "
+                        "5 = CPython's default)")
+    p.add_argument("--probe-n", type=int, default=2000, metavar="N", help="with --probe: messages (default 2000)")
     p.set_defaults(func=run)
 
 
@@ -75,9 +83,19 @@ def run(args) -> int:
         return 0
     if args.probe:
         Path(args.out or ".").mkdir(parents=True, exist_ok=True)
-        s = latency.probe_loopback(Path(args.out or ".") / "probe.mcap", rt_priority=args.rt_priority)
+        if args.probe_n < 1 or args.busy_us < 0 or not (args.switch_interval_ms is None or args.switch_interval_ms > 0):
+            raise ConfigError("--probe-n must be >= 1, --busy-us >= 0 and --switch-interval-ms > 0")
+        s = latency.probe_loopback(Path(args.out or ".") / "probe.mcap", n=args.probe_n, rt_priority=args.rt_priority,
+                                   busy_us=args.busy_us, switch_interval_ms=args.switch_interval_ms)
+        print(f"receiver: GIL switch interval {s['switch_interval_ms']:g} ms"
+              + (f", main thread busy {s['busy_us']:g} us per 1 ms tick" if s["busy_us"] else ", main thread idle"))
         print(f"loopback one-way latency (master/command, n={s['n']}): p50 {s['p50_ms']:.3f} ms, "
-              f"p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms")
+              f"p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms, over 1 ms {100 * s['over_1ms']:.1f} %")
+        f = s.get("floor")
+        if f:
+            print(f"scheduler floor (a bare process sleeping to 1 ms deadlines meanwhile, n={f['n']}): late "
+                  f"p50 {f['p50_ms']:.3f} ms, p99 {f['p99_ms']:.3f} ms, max {f['max_ms']:.3f} ms, "
+                  f"over 1 ms {100 * f['over_1ms']:.1f} %, over 5 ms {100 * f['over_5ms']:.1f} %")
         return 0
     topics = [t.strip() for t in args.topics.split(",") if t.strip()]
     for t in topics:

@@ -362,12 +362,66 @@ for k in range(n):
 bus.close()
 """
 
+_FLOOR_SLEEPER = """
+import json, sys, time
+n = int(sys.argv[1])
+late = []
+t0 = time.monotonic_ns()
+for k in range(1, n + 1):
+    due = t0 + k * 1_000_000
+    wait = due - time.monotonic_ns()
+    if wait > 0:
+        time.sleep(wait / 1e9)
+    late.append((time.monotonic_ns() - due) / 1e6)
+print(json.dumps(late))
+"""
+
+
+def _floor_stats(late_ms) -> dict:
+    """{p50_ms, p99_ms, max_ms, n, over_1ms, over_5ms} of a bare sleeper's lateness."""
+    a = np.asarray(late_ms, dtype=np.float64)
+    s = _stats(a)
+    s["over_1ms"] = float(np.mean(a > 1.0)) if a.size else float("nan")
+    s["over_5ms"] = float(np.mean(a > 5.0)) if a.size else float("nan")
+    return s
+
+
+def _busy_loop(publisher: subprocess.Popen, busy_us: float) -> None:
+    """Until ``publisher`` exits: 1 kHz ticks each holding the GIL for ``busy_us`` in Python
+    (a stand-in for a node's step), sleeping in between (a deadline wait releases the GIL)."""
+    period, busy = 1_000_000, int(busy_us * 1000)
+    t0, k = time.monotonic_ns(), 0
+    while k % 100 or publisher.poll() is None:  # poll() releases the GIL: only every 100th tick
+        end = time.monotonic_ns() + busy
+        x = 0
+        while time.monotonic_ns() < end:
+            x += 1
+        k += 1
+        wait = t0 + k * period - time.monotonic_ns()
+        if wait > 0:
+            time.sleep(wait / 1e9)
+        else:
+            k = (time.monotonic_ns() - t0) // period + 1
+
+
 def probe_loopback(out_path: str | os.PathLike, *, n: int = 2000, rate_hz: float = 100.0,
-                   rt_priority: int | None = None) -> dict:
+                   rt_priority: int | None = None, floor: bool = True, busy_us: float = 0.0,
+                   switch_interval_ms: float | None = None) -> dict:
     """One-way latency over Zenoh loopback with nothing injected: a publisher process sends
     ``n`` master/command messages at ``rate_hz`` to this process, which records them (writer
     in the Zenoh callback: no queue in between) into ``out_path``. Returns latency_stats of
-    master/command. ``rt_priority``: run both under SCHED_FIFO (root; `chrt`)."""
+    master/command. ``rt_priority``: run both under SCHED_FIFO (root; `chrt`).
+
+    ``floor``: meanwhile a third process, with no Zenoh and no GIL contention, sleeps to
+    1 ms deadlines; its lateness (``result["floor"]``: p50/p99/max, fraction over 1 and
+    5 ms) is what the machine's scheduler alone costs in the same interval. On a shared
+    VM whose virtual CPUs are stopped now and then, that floor, not the transport,
+    sets the tail.
+
+    ``busy_us``: the receiving process's main thread meanwhile runs 1 kHz ticks holding the
+    GIL that long each (as a node's step does), so the Zenoh callback has to wait for the GIL;
+    ``switch_interval_ms`` then sets how long at most (None: the real-time setting of
+    ``common.realtime.tune_interpreter``, 0.5 ms; 5 is CPython's default)."""
     from common.netconfig import NetConfig
     from common.recording import RecordingWriter
     from common.zenoh_bus import open_bus
@@ -377,7 +431,11 @@ def probe_loopback(out_path: str | os.PathLike, *, n: int = 2000, rate_hz: float
     if rt_priority is not None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
     bus = open_bus(NetConfig(mode="peer", listen=(ep,), connect=()))
+    old_interval = sys.getswitchinterval()
+    if switch_interval_ms is not None:
+        sys.setswitchinterval(switch_interval_ms / 1e3)
     lock = threading.Lock()
+    sleeper = None
     try:
         with RecordingWriter(out_path, metadata={"scenario": "loopback probe"}) as w:
             def on(topic, data, recv_ns):
@@ -387,12 +445,48 @@ def probe_loopback(out_path: str | os.PathLike, *, n: int = 2000, rate_hz: float
             cmd = [sys.executable, "-c", _PROBE_PUBLISHER, ep, str(n), str(rate_hz)]
             if rt_priority is not None:
                 cmd = ["chrt", "-f", str(rt_priority), *cmd]
-            res = subprocess.run(cmd, capture_output=True, text=True, timeout=n / rate_hz + 60)
-            if res.returncode != 0:
-                raise TelerobotError(f"probe publisher failed: {res.stderr.strip()[-500:]}")
+            if floor:
+                scmd = [sys.executable, "-c", _FLOOR_SLEEPER, str(int(n / rate_hz * 1000))]
+                if rt_priority is not None:
+                    scmd = ["chrt", "-f", str(rt_priority), *scmd]
+                sleeper = subprocess.Popen(scmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            pub = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                if busy_us > 0:
+                    _busy_loop(pub, busy_us)
+                _, perr = pub.communicate(timeout=n / rate_hz + 60)
+            finally:
+                if pub.poll() is None:
+                    pub.kill()
+                    pub.wait()
+            if pub.returncode != 0:
+                raise TelerobotError(f"probe publisher failed: {perr.strip()[-500:]}")
             deadline = time.monotonic() + 5
             while w.written < n and time.monotonic() < deadline:
                 time.sleep(0.01)
+        floor_stats = None
+        if sleeper is not None:
+            out, err = sleeper.communicate(timeout=n / rate_hz + 60)
+            if sleeper.returncode != 0:
+                raise TelerobotError(f"probe floor sleeper failed: {err.strip()[-500:]}")
+            floor_stats = _floor_stats(json.loads(out))
     finally:
+        if sleeper is not None and sleeper.poll() is None:
+            sleeper.kill()
+            sleeper.wait()
         bus.close()
-    return latency_stats(out_path).get("master/command", _stats([]))
+        sys.setswitchinterval(old_interval)
+    result = dict(latency_stats(out_path).get("master/command", _stats([])))
+    a = _one_way_ms(out_path, "master/command")
+    result["over_1ms"] = float(np.mean(a > 1.0)) if a.size else float("nan")
+    result["busy_us"] = float(busy_us)
+    result["switch_interval_ms"] = (switch_interval_ms if switch_interval_ms is not None
+                                    else sys.getswitchinterval() * 1e3)
+    if floor_stats is not None:
+        result["floor"] = floor_stats
+    return result
+
+
+def _one_way_ms(recording, topic: str) -> np.ndarray:
+    rec = _open(recording)
+    return np.array([(log_ns - pub_ns) / 1e6 for _, log_ns, pub_ns, _ in rec.raw([topic])], dtype=np.float64)

@@ -51,7 +51,20 @@ def test_report_files(small_sweep, tmp_path):
 
 def test_loopback_probe(tmp_path):
     s = probe_loopback(tmp_path / "probe.mcap", n=500, rate_hz=200.0)
-    print(f"loopback one-way latency: p50 {s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms")
+    f = s["floor"]
+    print(f"loopback one-way latency: p50 {s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms; "
+          f"floor: bare sleeper late p99 {f['p99_ms']:.3f} ms, over 5 ms {100 * f['over_5ms']:.2f} %")
     assert s["n"] == 500
     assert 0.0 < s["p50_ms"] < 1.0  # the tail (p99) depends on the machine's load: reported, not asserted
-    assert math.isfinite(s["p99_ms"])
+    assert math.isfinite(s["p99_ms"]) and 0.0 <= s["over_1ms"] <= 1.0
+    # the floor process slept to one 1 ms deadline per ms of the probe (2.5 s)
+    assert f["n"] == 2500 and f["p50_ms"] >= 0.0 and 0.0 <= f["over_5ms"] <= f["over_1ms"] <= 1.0
+
+
+def test_loopback_probe_with_a_busy_receiver_restores_the_switch_interval(tmp_path):
+    import sys
+    old = sys.getswitchinterval()
+    s = probe_loopback(tmp_path / "busy.mcap", n=100, rate_hz=200.0, floor=False, busy_us=300.0,
+                       switch_interval_ms=5.0)
+    assert s["n"] == 100 and s["busy_us"] == 300.0 and s["switch_interval_ms"] == 5.0 and "floor" not in s
+    assert sys.getswitchinterval() <= old  # set back (open_bus may only have shortened it)

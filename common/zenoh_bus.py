@@ -10,6 +10,15 @@ A callback runs Python, so it needs the GIL; its receive stamp is taken once it 
 :meth:`ZenohBus.open` therefore tunes the interpreter for real time
 (``common.realtime.tune_interpreter``: 0.5 ms GIL switch interval instead of 5 ms, the
 start-up objects frozen out of the garbage collector's way), for every process on the bus.
+
+Callbacks are direct (``zenoh.handlers.Callback(..., indirect=False)``): they run on the
+Zenoh thread that received the sample (a local publication: in the publishing thread,
+inside ``put``), not handed to a Python thread first. That hand-off is one more thread
+wake-up per message; measured on the same messages side by side (two subscribers, one of
+each kind) it added p50 0.05-0.1 ms and delayed 0.2-1.5 % of them by more than 1 ms (5-7 %
+while the main thread held the GIL) on this shared 2-core machine. Our callbacks only
+queue bytes under a short lock and never publish, so holding a Zenoh thread for them
+is short and cannot re-enter a publisher.
 """
 from __future__ import annotations
 
@@ -28,6 +37,7 @@ log = logging.getLogger(__name__)
 DROPPABLE_TOPICS = frozenset({"perception/depth", "perception/superpixels", "world/state"})
 # Sent at once, not batched: these are on the control loop's critical path.
 EXPRESS_TOPICS = frozenset({"master/command", "perception/collision", "slave/state"})
+DIRECT_CALLBACKS = True  # run callbacks on Zenoh's receiving thread (see the module docstring)
 
 
 class ZenohBus(Bus):
@@ -109,9 +119,10 @@ class ZenohBus(Bus):
                 self.callback_errors += 1
                 log.exception("subscriber callback on %s failed", key)
 
+        handler = self._z.handlers.Callback(callback, indirect=False) if DIRECT_CALLBACKS else callback
         with self._lock:
             self._check_open()
-            self._subscribers.append(self.session.declare_subscriber(key, callback))
+            self._subscribers.append(self.session.declare_subscriber(key, handler))
 
     def _attach(self, sub: Subscription) -> None:
         self._declare(self.key(sub.topic), lambda _k, data, t: sub.push(data, t))

@@ -186,6 +186,24 @@ def test_open_shortens_the_gil_switch_interval_and_never_lengthens_it():
         sys.setswitchinterval(old)
 
 
+def test_callbacks_are_direct_no_python_thread_in_between():
+    # a local publication is delivered inside put, in the publishing thread; a remote one on
+    # a Zenoh thread (a thread Python did not start), not on a Python thread fed by a channel
+    import threading
+    port = free_port()
+    with open_bus(server_conf(port)) as a, open_bus(client_conf(port)) as b:
+        where = []
+        a.tap(lambda t, d, r: where.append((t, threading.get_ident(), threading.current_thread())), "**")
+        a.publisher("slave/state").publish(SlaveState())
+        assert [(t, i) for t, i, _ in where] == [("slave/state", threading.get_ident())]
+        assert b.wait_for_subscribers("master/command")
+        b.publisher("master/command").publish(MasterCommand())
+        wait_until(lambda: len(where) == 2, what="the remote command")
+        topic, ident, th = where[1]
+        assert topic == "master/command" and ident != threading.get_ident()
+        assert isinstance(th, threading._DummyThread)
+
+
 def test_closed_bus_refuses_and_close_is_idempotent():
     port = free_port()
     bus = open_bus(server_conf(port))

@@ -276,17 +276,24 @@ def write_report(rows: list[dict], out_dir: str | os.PathLike, *, scenario_name:
     lines = [f"# Injected delay sweep: {scenario_name} ({'real time, Zenoh loopback' if realtime else 'in-process, simulated time'})",
              "",
              "Applied latency: slave/state stamp when the slave first reports a message minus its stamp "
-             "(what the controller saw; includes up to one 1 ms tick). Wire: recorder receive − stamp.",
+             "(what the controller saw: the wire, the wait for the next slave tick (up to one period) and "
+             "that tick's step, so at 1 kHz it is above 1 ms by construction). Wire: recorder receive − "
+             "stamp (the recorder's Zenoh callback, once it holds the GIL; 0 in-process).",
              "",
              "| case | EE err rms [mm] | EE err max [mm] | min dist [m] | contacts | holds | applied cmd p50/p99 [ms] "
-             "| applied collision p50/p99 [ms] | wire state p99 [ms] | avoidance |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| applied collision p50/p99 [ms] | wire cmd p50/p99 [ms] | wire collision p50/p99 [ms] "
+             "| wire state p50/p99 [ms] | avoidance |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    w3 = "{:.3f}"
     for r in rows:
         lines.append(f"| {r['case']} | {_f(r['ee_error_rms_m'], 1e3)} | {_f(r['ee_error_max_m'], 1e3)} | "
-                     f"{_f(r['min_distance_m'], 1, '{:.3f}')} | {r['contacts']} | {r['holds']} | "
+                     f"{_f(r['min_distance_m'], 1, w3)} | {r['contacts']} | {r['holds']} | "
                      f"{_f(r['applied_master_p50_ms'])}/{_f(r['applied_master_p99_ms'])} | "
                      f"{_f(r['applied_perception_p50_ms'])}/{_f(r['applied_perception_p99_ms'])} | "
-                     f"{_f(r['wire_state_p99_ms'], 1, '{:.3f}')} | {'ok' if r['avoidance_ok'] else 'FAIL'} |")
+                     f"{_f(r['wire_master_p50_ms'], 1, w3)}/{_f(r['wire_master_p99_ms'], 1, w3)} | "
+                     f"{_f(r['wire_perception_p50_ms'], 1, w3)}/{_f(r['wire_perception_p99_ms'], 1, w3)} | "
+                     f"{_f(r['wire_state_p50_ms'], 1, w3)}/{_f(r['wire_state_p99_ms'], 1, w3)} | "
+                     f"{'ok' if r['avoidance_ok'] else 'FAIL'} |")
     d_c = rows[0]["d_c_m"] if rows else 0.10
     lines += ["", f"Collision avoidance fails (d_c = {d_c:g} m):"]
     for t, f in fails.items():

@@ -41,6 +41,12 @@ def test_report_files(small_sweep, tmp_path):
     md = write_report(rows, tmp_path, scenario_name=sc.name, realtime=False)
     text = md.read_text()
     assert "| master/command 50 ms |" in text and "Collision avoidance fails" in text
+    # wire latency per topic is in the table too; in-process it is exactly 0
+    row = next(line for line in text.splitlines() if line.startswith("| master/command 50 ms |"))
+    header = next(line for line in text.splitlines() if line.startswith("| case |"))
+    cells = dict(zip(header.split("|"), row.split("|")))
+    assert cells[" wire cmd p50/p99 [ms] "].strip() == "0.000/0.000"
+    assert cells[" wire state p50/p99 [ms] "].strip() == "0.000/0.000"
     data = json.loads((tmp_path / "latency.json").read_text())
     assert len(data["rows"]) == 4 and set(data["failure"]) == {"master/command", "perception/collision"}
     assert set(failure_delays(rows[:2])) == {"master/command"}  # only swept topics are named

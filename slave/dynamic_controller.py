@@ -181,7 +181,7 @@ _ROWS = 22
 _OK, _BAD_INPUT, _BAD_TORQUE = 0, 1, 2
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _fused_step(V, t, dt, t0, rho_inf, p_rate, eps, tau_f, use_transform, use_nn, has_prev,
                 W, X, centres, inv_w2, Z, U, T, gain_dt, decay, scale, flags):
     """(28)-(30), the v_dot_d filter, the NN tick and (36) in one compiled call: the

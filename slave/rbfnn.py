@@ -204,7 +204,7 @@ class ReferenceNetworks:
 # --------------------------------------------------------------------------- fast kernel
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _kron_features(x, centres, inv_w2, out):
     """out <- kron_d exp(-(x_d - c_dk)^2 / eta_d^2), expanded in place from the back."""
     m = x.shape[0]
@@ -222,7 +222,7 @@ def _kron_features(x, centres, inv_w2, out):
         size *= 3
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _seg4(s0, s1, s2, s3, z, c, h, m, u):
     """Four weight segments that share one Z: u += sum_j c_j v_j (OLD v), then
     v_j <- v_j + h_j z (the decay lives in the block scale, see ``_nn_tick``).
@@ -249,7 +249,7 @@ def _seg4(s0, s1, s2, s3, z, c, h, m, u):
         s3[k] = w3 + h3 * zk
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _seg1(s0, z, c0, h0, u):
     for k in range(z.shape[0]):
         w0 = s0[k]
@@ -257,7 +257,7 @@ def _seg1(s0, z, c0, h0, u):
         s0[k] = w0 + h0 * z[k]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _stream(row, offs, c, h, z, u):
     """All segments of one row that multiply the same Z, four at a time."""
     l = z.shape[0]
@@ -273,13 +273,13 @@ def _stream(row, offs, c, h, z, u):
         m += 1
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _fold_add(a, b):
     for k in range(a.shape[0]):
         a[k] = a[k] + b[k]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _dot(u, z, t):
     """u . z in float64 by pairwise folding in scratch t (float64, len >= len(z)):
     t <- u z element-wise, then t[:h] += t[h:2h] until 16 remain, odd ends peeled into a
@@ -302,7 +302,7 @@ def _dot(u, z, t):
     return s + tail
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _nn_tick(W, X, centres, inv_w2, Z, U, T, e_v, gain_dt, decay, scale, learn, out):
     """One control tick of all four networks.
 
@@ -388,7 +388,7 @@ def _nn_tick(W, X, centres, inv_w2, Z, U, T, e_v, gain_dt, decay, scale, learn, 
         scale[b] = s
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, nogil=True)
 def _row_block_sumsq(W, bounds, out):
     """out[i, b] = sum of W[i, bounds[b]:bounds[b+1]]^2: one read pass, no temporaries."""
     for i in range(W.shape[0]):

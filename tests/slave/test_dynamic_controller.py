@@ -217,3 +217,11 @@ def test_fused_step_agrees_with_readable_error_transform():
         assert np.allclose(c.diag.eta, eta, atol=1e-12, rtol=0)
         assert np.allclose(c.diag.tau_barrier, p.k_eta * p_dot * eta / rho, atol=1e-9, rtol=1e-12)
         assert np.allclose(c.diag.v_d, -p.k1 * rho * eta + rho_dot / rho * e, atol=1e-12, rtol=0)
+
+
+def test_compiled_step_releases_the_gil():
+    # The 1 kHz step must not hold the GIL for its ~0.1 ms: Zenoh's receive callbacks
+    # (which stamp the arrival time) would wait for it and the latency tail would grow.
+    from slave.dynamic_controller import _fused_step
+    from slave.rbfnn import _nn_tick
+    assert _fused_step.targetoptions.get("nogil") and _nn_tick.targetoptions.get("nogil")

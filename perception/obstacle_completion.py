@@ -18,10 +18,14 @@ matters for the arm-obstacle distance d:
    (compact obstacles are centrally symmetric).
 2. *Occlusion by a nearer body* (typically the arm itself, obstacle behind it): the
    part of the obstacle nearest the arm may lie behind the occluder. A fitted sphere or
-   capsule continues there by itself; a box only as far as its faces are seen. Filling
-   the occluded pixels at the obstacle's depth was tried and dropped: how far a hidden
-   obstacle continues is not observable, and filled surface behind one link lands next
-   to another (d far too small). Components whose silhouette is cut get no rim model.
+   capsule continues there by itself; a box only as far as its faces are seen. How far
+   a hidden obstacle continues is not observable. A component that gets no solid model
+   (too few points, or its silhouette is cut) is continued behind the robot pixels that
+   cut it, at the depth of the boundary pixel each grows from, but only within
+   ``continuation`` (5 cm) of that pixel: filling all occluded pixels (tried) puts
+   surface behind one link next to another (p95 0.094 m), and 10-20 cm reaches were
+   worse than 5 cm on the accuracy sweeps. Components whose silhouette is cut get no
+   rim model.
 """
 from __future__ import annotations
 
@@ -46,7 +50,7 @@ class CompletionConfig:
     noise_floor: float = 0.003  # [m] lower bound of the expected per-point noise
     box_fraction: float = 0.9  # points on <= 3 orthogonal planes for the box model
     sample_spacing: float = 0.008  # [m] spacing of model surface / axis samples
-    min_fit_points: int = 30  # [points] fewer are too few for a curved-surface fit
+    min_fit_points: int = 15  # [points] fewer are too few for a curved-surface fit
     min_points: int = 12  # [points] smaller components get no primitive model
     fit_points: int = 400  # [points] subsample for the fits
     max_radius: float = 0.5  # [m] larger fitted radii are flat patches, not curved solids
@@ -54,6 +58,7 @@ class CompletionConfig:
     check_spacing: float = 0.012  # [m] surface sample spacing of the free-space check
     free_tol: float = 0.02  # [m] (at least; 4 sigma when larger) camera sees past a model point
     free_fraction: float = 0.03  # model samples allowed to violate the observed free space
+    continuation: float = 0.05  # [m] reach of an unmodelled obstacle behind the robot that cuts it (0: off)
 
 
 @nb.njit(cache=True)
@@ -128,6 +133,77 @@ def boundary(comp, c, zc, valid, occ_step):
                 out.append(i * gw + j)
                 cut.append(occl)
     return np.array(out, np.int64), np.array(cut, np.bool_)
+
+
+@nb.njit(cache=True)
+def occluded_continuation(comp, c, labels, pts, zc, valid, origin, occ_step, reach):
+    """Where obstacle component c may continue behind the robot: robot pixels (labels
+    == 1) reached from c's boundary through robot pixels that are nearer the camera than
+    the boundary pixel they grew from by occ_step, each filled at that boundary pixel's
+    optical depth and kept within ``reach`` [m] of it. Returns the (k, 3) fill points."""
+    gh, gw = comp.shape
+    seed = np.full((gh, gw), -1, np.int64)
+    stack = np.empty((gh * gw, 2), np.int32)
+    out = np.empty((gh * gw, 3))
+    top = 0
+    n = 0
+    r2 = reach * reach
+    for i in range(gh):
+        for j in range(gw):
+            if comp[i, j] != c:
+                continue
+            for di in range(-1, 2):
+                for dj in range(-1, 2):
+                    a = i + di
+                    b = j + dj
+                    if a < 0 or b < 0 or a >= gh or b >= gw or seed[a, b] >= 0:
+                        continue
+                    if labels[a, b] == 1 and valid[a, b] and zc[a, b] < zc[i, j] - occ_step:
+                        g = zc[i, j] / zc[a, b]
+                        y0 = origin[0] + (pts[a, b, 0] - origin[0]) * g - pts[i, j, 0]
+                        y1 = origin[1] + (pts[a, b, 1] - origin[1]) * g - pts[i, j, 1]
+                        y2 = origin[2] + (pts[a, b, 2] - origin[2]) * g - pts[i, j, 2]
+                        if y0 * y0 + y1 * y1 + y2 * y2 > r2:
+                            continue
+                        seed[a, b] = i * gw + j
+                        stack[top, 0] = a
+                        stack[top, 1] = b
+                        top += 1
+    while top > 0:
+        top -= 1
+        i = stack[top, 0]
+        j = stack[top, 1]
+        s = seed[i, j]
+        si = s // gw
+        sj = s % gw
+        zs = zc[si, sj]
+        f = zs / zc[i, j]
+        x0 = origin[0] + (pts[i, j, 0] - origin[0]) * f
+        x1 = origin[1] + (pts[i, j, 1] - origin[1]) * f
+        x2 = origin[2] + (pts[i, j, 2] - origin[2]) * f
+        out[n, 0] = x0
+        out[n, 1] = x1
+        out[n, 2] = x2
+        n += 1
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a = i + di
+                b = j + dj
+                if a < 0 or b < 0 or a >= gh or b >= gw or seed[a, b] >= 0:
+                    continue
+                if labels[a, b] != 1 or not valid[a, b] or zc[a, b] >= zs - occ_step:
+                    continue
+                g = zs / zc[a, b]
+                y0 = origin[0] + (pts[a, b, 0] - origin[0]) * g - pts[si, sj, 0]
+                y1 = origin[1] + (pts[a, b, 1] - origin[1]) * g - pts[si, sj, 1]
+                y2 = origin[2] + (pts[a, b, 2] - origin[2]) * g - pts[si, sj, 2]
+                if y0 * y0 + y1 * y1 + y2 * y2 > r2:
+                    continue
+                seed[a, b] = s
+                stack[top, 0] = a
+                stack[top, 1] = b
+                top += 1
+    return out[:n].copy()
 
 
 def fit_swept_segment(P: np.ndarray, view_dir: np.ndarray, iters: int = 15):
@@ -414,6 +490,11 @@ class ObstacleCompleter:
                 model = self._complete_one(comp, c, pts, valid, zc, cam_origin)
                 if model is not None:
                     pieces.append((model[0], model[1], True))
+                if model is None and cfg.continuation > 0.0:
+                    F = occluded_continuation(comp, c, point_labels, pts, zc, valid, cam_origin,
+                                              cfg.occluder_step, cfg.continuation)
+                    if F.shape[0]:
+                        pieces.append((F, np.zeros(F.shape[0]), False))
         exact = np.concatenate([np.full(p.shape[0], e) for p, _, e in pieces])
         if len(pieces) == 1:
             return visible, pieces[0][1], exact

@@ -5,6 +5,7 @@ import pytest
 from perception.kinect import KinectConfig, SyntheticKinect
 from perception.obstacle_completion import (
     GridProjector,
+    occluded_continuation,
     capsule_surface_samples,
     fit_sphere,
     free_space_violation,
@@ -31,6 +32,36 @@ def test_capsule_surface_samples_lie_on_the_surface():
     t = np.clip(S[:, 2] / 0.2, 0.0, 1.0)
     d = np.linalg.norm(S - t[:, None] * b, axis=1)
     assert np.allclose(d, r, atol=1e-9) and S[:, 2].min() == pytest.approx(-r, abs=2e-3)
+
+
+def test_occluded_continuation_is_bounded_and_behind_the_occluder():
+    """A flat obstacle at 2.0 m whose right part is hidden by a robot strip at 1.5 m
+    (camera at the origin looking along +z, 1 cm pixels at 1 m): the continuation lies
+    on the obstacle's plane (z = 2.0 m, the boundary pixel's depth, exact on this
+    noise-free grid), only behind robot pixels, and within the 5 cm reach of the
+    boundary it grows from; robot pixels farther than the obstacle are not filled."""
+    gh, gw = 20, 40
+    jj, ii = np.meshgrid(np.arange(gw), np.arange(gh))
+    ray = np.stack([(jj - gw / 2) * 0.01, (ii - gh / 2) * 0.01, np.ones((gh, gw))], axis=-1)
+    z = np.full((gh, gw), 2.0)
+    labels = np.zeros((gh, gw), np.int64)
+    labels[:, :10] = 2  # obstacle
+    labels[:, 10:20] = 1  # robot strip in front of it
+    z[:, 10:20] = 1.5
+    labels[:, 30:] = 1  # robot *behind* the obstacle depth: cannot hide it
+    z[:, 30:] = 2.5
+    pts = ray * z[:, :, None]
+    comp = np.where(labels == 2, 0, -1).astype(np.int32)
+    F = occluded_continuation(comp, 0, labels, pts, z, z > 0, np.zeros(3), 0.03, 0.05)
+    assert F.shape[0] > 0
+    assert np.allclose(F[:, 2], 2.0, atol=1e-12)
+    col = F[:, 0] / (0.01 * F[:, 2]) + gw / 2
+    assert col.min() >= 10 - 1e-9 and col.max() <= 19 + 1e-9
+    # reach: the obstacle edge is column 9 at x = -0.22 m; 5 cm at 2 cm per column
+    assert F[:, 0].max() <= -0.22 + 0.05 + 1e-9
+    assert F[:, 0].max() >= -0.22 + 0.04 - 1e-9
+    # no reach, no continuation
+    assert occluded_continuation(comp, 0, labels, pts, z, z > 0, np.zeros(3), 0.03, 0.0).shape[0] == 0
 
 
 def _scene(obs):

@@ -56,7 +56,8 @@ def register(subparsers) -> None:
     p.add_argument("--probe", action="store_true",
                    help="measure the loopback one-way latency with nothing injected (2000 master/command "
                         "at 100 Hz between two processes), print p50/p99/max and, measured meanwhile, "
-                        "how late a bare process sleeping to 1 ms deadlines wakes (the machine's floor), and exit")
+                        "how late a bare process sleeping to 1 ms deadlines wakes (the machine's floor), and exit; "
+                        "the probe's recording goes to --out (default recordings/latency-probe-<time>)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="PRIO",
                    help="with --probe: run both ends SCHED_FIFO at PRIO (root)")
     p.add_argument("--busy-us", type=float, default=0.0, metavar="US",
@@ -81,11 +82,13 @@ def run(args) -> int:
             print(f"{topic:<24} n={s['n']:<7} p50 {s['p50_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms  "
                   f"max {s['max_ms']:8.3f} ms")
         return 0
+    stamp = time.strftime('%Y%m%d-%H%M%S')
     if args.probe:
-        Path(args.out or ".").mkdir(parents=True, exist_ok=True)
         if args.probe_n < 1 or args.busy_us < 0 or not (args.switch_interval_ms is None or args.switch_interval_ms > 0):
             raise ConfigError("--probe-n must be >= 1, --busy-us >= 0 and --switch-interval-ms > 0")
-        s = latency.probe_loopback(Path(args.out or ".") / "probe.mcap", n=args.probe_n, rt_priority=args.rt_priority,
+        probe_dir = Path(args.out) if args.out else Path("recordings") / f"latency-probe-{stamp}"
+        probe_dir.mkdir(parents=True, exist_ok=True)
+        s = latency.probe_loopback(probe_dir / "probe.mcap", n=args.probe_n, rt_priority=args.rt_priority,
                                    busy_us=args.busy_us, switch_interval_ms=args.switch_interval_ms)
         print(f"receiver: GIL switch interval {s['switch_interval_ms']:g} ms"
               + (f", main thread busy {s['busy_us']:g} us per 1 ms tick" if s["busy_us"] else ", main thread idle"))
@@ -96,6 +99,7 @@ def run(args) -> int:
             print(f"scheduler floor (a bare process sleeping to 1 ms deadlines meanwhile, n={f['n']}): late "
                   f"p50 {f['p50_ms']:.3f} ms, p99 {f['p99_ms']:.3f} ms, max {f['max_ms']:.3f} ms, "
                   f"over 1 ms {100 * f['over_1ms']:.1f} %, over 5 ms {100 * f['over_5ms']:.1f} %")
+        print(f"wrote {probe_dir / 'probe.mcap'}")
         return 0
     topics = [t.strip() for t in args.topics.split(",") if t.strip()]
     for t in topics:
@@ -112,7 +116,7 @@ def run(args) -> int:
         overrides.append(f"duration_s={args.duration:g}")
     sc = scenarios.load(name, overrides)
     cases = latency.default_cases(args.delays, topics, extra=not args.no_extra)
-    out = Path(args.out) if args.out else Path("recordings") / f"latency-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) if args.out else Path("recordings") / f"latency-{stamp}"
 
     def progress(i: int, n: int, case) -> None:
         print(f"[{i + 1}/{n}] {case.label}", file=sys.stderr, flush=True)

@@ -5,17 +5,26 @@ Perception reports p_cr, p_co and d once per frame (30 Hz) with centimetre-level
 frame is a step in the avoiding velocity, and the null-space motion chatters at the
 frame rate — enough to saturate joint torques. This filter makes the signal continuous:
 
-* the points move towards the newest frame with a first-order lag ``tau_s``;
-* the distance follows a *decrease* at once (never later than the raw data: the safety
-  side) and a rise at most at ``release_speed`` (an obstacle seen farther away for one
-  noisy frame does not switch avoidance off and on; one really leaving at up to that
-  speed is followed exactly);
+* outlier frames are rejected: of the frames that saw the obstacle in a row, the one
+  followed is the lower-d of (the median-d frame of the last ``median_frames``, default
+  5) and (the higher-d of the last two), with its own p_cr, p_co and l (a consistent
+  set). A single frame too close is never followed; two in a row are (so a real
+  approach is seen at most one frame, 33 ms, late: ≤ 1 cm at the issue's top obstacle
+  speed of 0.3 m/s plus the arm's own); a Kinect distance alternating ±4 cm from frame
+  to frame (a box seen from the side) is followed at its median. Taken raw, each low
+  frame threw a full v_max impulse into (8) and the EE deviated 12.6 mm in that case.
+  The first frame of a new obstacle is taken at once;
+* the points move towards the selected frame with a first-order lag ``tau_s``;
+* the distance follows a *decrease* of the selected frame at once and a rise at most at
+  ``release_speed`` (an obstacle seen farther away for one noisy frame does not switch
+  avoidance off and on; one really leaving at up to that speed is followed exactly);
 * "no obstacle" is a distance rising at that speed, so α and γ(d) fade out over a few
   tens of milliseconds instead of dropping to zero; past ``forget_m`` it is None.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,9 +34,14 @@ from common.messages import NO_OBSTACLE_DISTANCE_M, ArmCollision
 
 @dataclass(frozen=True)
 class CollisionFilterParams:
-    tau_s: float = 0.04  # [s] lag of p_cr, p_co towards the newest frame
+    tau_s: float = 0.04  # [s] lag of p_cr, p_co towards the selected frame
     release_speed: float = 1.0  # [m/s] fastest rise of d (decreases pass at once)
     forget_m: float = 1.0  # [m] a filtered distance beyond this is "no obstacle"
+    median_frames: int = 5  # frames of the median (1: every frame as it comes)
+
+    def __post_init__(self) -> None:
+        if self.median_frames < 1 or self.median_frames % 2 == 0:
+            raise ValueError(f"median_frames must be odd and >= 1, got {self.median_frames}")
 
 
 class CollisionFilter:
@@ -39,19 +53,44 @@ class CollisionFilter:
         self._p_co: np.ndarray | None = None
         self._d = NO_OBSTACLE_DISTANCE_M
         self._links = 0
+        self._last_raw: ArmCollision | None = None
+        self._frames: deque = deque(maxlen=params.median_frames)  # consecutive frames that saw it
+        self._sel: ArmCollision | None = None
+
+    def _select(self, raw: ArmCollision | None) -> ArmCollision | None:
+        """The frame to follow: the median-d one of the last frames (see the module doc)."""
+        if raw is self._last_raw:
+            return self._sel
+        self._last_raw = raw
+        if raw is None or not raw.obstacle:
+            self._frames.clear()
+            self._sel = None
+        else:
+            self._frames.append(raw)
+            fr = self._frames
+            if len(fr) == 1 or fr.maxlen == 1:
+                self._sel = raw
+            else:
+                two = max(fr[-1], fr[-2], key=lambda f: float(f.d))
+                if len(fr) == fr.maxlen:
+                    med = sorted(fr, key=lambda f: float(f.d))[len(fr) // 2]
+                    self._sel = med if med.d < two.d else two
+                else:
+                    self._sel = two
+        return self._sel
 
     def step(self, dt: float, raw: ArmCollision | None) -> ArmCollision | None:
         """The filtered collision for this tick (None while nothing was ever seen near)."""
-        seen = raw is not None and raw.obstacle
-        d_raw = float(raw.d) if seen else NO_OBSTACLE_DISTANCE_M
-        if seen:
+        sel = self._select(raw)
+        d_raw = float(sel.d) if sel is not None else NO_OBSTACLE_DISTANCE_M
+        if sel is not None:
             if self._p_cr is None:
-                self._p_cr, self._p_co = np.array(raw.p_cr, float), np.array(raw.p_co, float)
+                self._p_cr, self._p_co = np.array(sel.p_cr, float), np.array(sel.p_co, float)
             else:
                 a = 1.0 - math.exp(-dt / self.p.tau_s) if self.p.tau_s > 0 else 1.0
-                self._p_cr += a * (raw.p_cr - self._p_cr)
-                self._p_co += a * (raw.p_co - self._p_co)
-            self._links = int(raw.links_above)
+                self._p_cr += a * (sel.p_cr - self._p_cr)
+                self._p_co += a * (sel.p_co - self._p_co)
+            self._links = int(sel.links_above)
         self._d = min(d_raw, self._d + self.p.release_speed * dt)
         if self._p_cr is None or self._d > self.p.forget_m:
             self._d = max(self._d, self.p.forget_m)  # and stays forgotten until something is near

@@ -8,6 +8,8 @@ Per tick, on the reference posture θ_d (J_e is 3×7, all quantities in the base
     ẋ_o   = β · (0 | γ(d) v_max | v_max) n,  n = (p_cr − p_co)/|p_cr − p_co|  (8)
             β ∈ [0, 1] the approach gate (``slave.approach``; β = 1 is the paper's (8))
     z_o   = [ẋ_oᵀ J_o N]† (ẋ_oᵀ ẋ_o − ẋ_oᵀ J_o θ̇_0)                      (10), (15), (17)
+            plus, stacked, the rows of other links near the obstacle that this z_o
+            would let come closer too fast (``multi_link``, below)
     ẋ_r   = K_r e_r,  e_r = x_r(θ_r) − x_r(θ_d) for S1, E1, W1                 (14)
     z_r   = [ẋ_rᵀ J_r N]† (ẋ_rᵀ ẋ_r − ẋ_rᵀ J_r θ̇_0)                      (13), (16), (18)
     θ̇_d   = θ̇_0 + N [α z_o + (1 − α) z_r],  α of (20)                      (19), (21)
@@ -34,8 +36,16 @@ Choices (the paper leaves them open):
 * The 1×7 rows are inverted as rᵀ/(r rᵀ + ε²) with ε = row_damping · sqrt(|v|² + v_floor²)
   (v = ẋ_o or ẋ_r): relative damping, because r scales with |v| — a p_cr that moves less
   than row_damping [m/rad] per unit null-space motion is poorly placed and gets a
-  bounded, not a huge, z; the floor fades z out when |v| ≲ v_floor, where the direction
-  of v is noise (restoration with e_r ≈ 0).
+  bounded, not a huge, z: at most |v|/(2 row_damping), 15 rad/s at v_max. That alone
+  let a closest point near the hand (link 7, which the null space can hardly move
+  without moving the EE) ask for joint speeds the velocity scaling then had to cut, and
+  the dynamic level lagged (a capsule beside the hand in experiment C: 22 mm EE
+  deviation, 56 envelope violations). So ε is also at least |s|/(2 row_z_max) (s the
+  right-hand side of (17)), which bounds |z| ≤ row_z_max = 5 rad/s, about the joints'
+  own limits (1.5–4 rad/s). It is a soft bound: a row whose exact solution needs z_x
+  gets the fraction 1/(1 + (z_x/(2 row_z_max))²) of it, 99 % at 1 rad/s, 95 % at 2.3
+  rad/s, 80 % at 5 rad/s. The floor fades z out
+  when |v| ≲ v_floor, where the direction of v is noise (restoration with e_r ≈ 0).
 * avoidance off: z_o = 0 and α = 0 (restoration is not weakened near an obstacle nobody
   avoids). restoration off: z_r = 0.
 * x_d None (no command yet, or a hold): the last target is held, ẋ_d = 0.
@@ -53,6 +63,20 @@ Choices (the paper leaves them open):
   (the task part only if it alone is too fast). Before, a pinned joint's outward
   velocity was merely zeroed and its share of ẋ_e lost (0.1 m EE drift near the shoulder).
   The parallel system (11) uses the same clamping, so θ_r = θ_d without obstacle.
+* Several links at once (``multi_link``, on by default). Perception reports one closest
+  point, and against an obstacle as long as a link (a capsule beside the forearm) the
+  closest point hops between neighbouring links (4, 5, 6) by 10+ cm at 4-10 Hz: each
+  hop swapped the single row ẋ_oᵀJ_o N for a very different one, the z_o of one link
+  drove the other towards the obstacle until it was the closest, and back (55 mm of EE
+  deviation and 533 envelope violations at the dynamic level in a C variant). Now every
+  other arm segment j (joint point j → j+1, the model's capsule radius) gets a row too:
+  its closest point to the obstacle point p_co, or to the obstacle point remembered from
+  when link j was last the reported one (weight fading to 0 over ``link_memory_s``), at
+  d_j = max(own distance, d), speed β γ(d_j) v_max along its own outward normal. These
+  rows are inequalities ("move away at least this fast"): the closest point's row is
+  (10) as an equality, and a row joins the stack (solved as one damped system) only when
+  the solution so far violates it, so with one link near nothing changes. A departure
+  from the paper (its (8)-(10) have one point); ``multi_link = false`` gives the single row.
 * Approach gate on (8) (``slave.approach``): the paper's ẋ_o keeps pushing while
   d < d_o even when the obstacle has stopped; against a static obstacle the arm then
   retreats until joints hit their limits. Here (8) acts unchanged while the gap closes
@@ -74,7 +98,8 @@ from common.config import require
 from common.errors import TelerobotError
 from common.kinematics import ArmKinematics
 from common.messages import NO_OBSTACLE_DISTANCE_M, ArmCollision
-from common.robot_model import JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE, RESTORATION_POINTS, VELOCITY_LIMITS
+from common.robot_model import (ARM_LINKS, JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE, RESTORATION_POINTS,
+                                VELOCITY_LIMITS, capsules)
 from slave.approach import ObstacleVelocity, near_gate
 from slave.joint_clamping import clamped_solve
 from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, tick
@@ -119,6 +144,7 @@ class KinematicParams:
     w0: float = 0.03  # [m³/rad³] manipulability below which J_e† is damped
     lambda_max: float = 0.05  # [m/rad] damping at manipulability 0
     row_damping: float = 0.01  # [m/rad] relative damping of the reduced rows (17), (18)
+    row_z_max: float = 5.0  # [rad/s] no reduced row asks for more null-space speed than this
     row_velocity_floor: float = 0.002  # [m/s] reduced rows fade out below this |ẋ_o|, |ẋ_r|
     joint_margin: float = 0.02  # [rad] θ_d kept this far inside the URDF limits
     limit_band: float = 0.2  # [rad] strip inside the box where the null-space push acts
@@ -133,6 +159,8 @@ class KinematicParams:
     approach_release_s: float = 0.3  # [s] time constant of the gate closing again
     obstacle_velocity_tau_s: float = 0.1  # [s] low-pass of the obstacle-point velocity estimate
     obstacle_speed_max: float = 1.0  # [m/s] clip of one p_co difference quotient (closest-point jumps)
+    multi_link: bool = True  # rows for the other links near the obstacle too (False: the closest point only)
+    link_memory_s: float = 0.3  # [s] a link's last obstacle point counts, fading, this long after it was closest
 
     def __post_init__(self) -> None:
         p = "controller.kinematic"
@@ -146,6 +174,7 @@ class KinematicParams:
         require(self.w0 > 0, f"{p}.w0 must be > 0, got {self.w0}")
         require(self.lambda_max > 0, f"{p}.lambda_max must be > 0 [m/rad], got {self.lambda_max}")
         require(self.row_damping > 0, f"{p}.row_damping must be > 0 [m/rad], got {self.row_damping}")
+        require(self.row_z_max > 0, f"{p}.row_z_max must be > 0 [rad/s], got {self.row_z_max}")
         require(self.row_velocity_floor >= 0, f"{p}.row_velocity_floor must be >= 0 [m/s]")
         require(0 <= self.joint_margin <= 0.2, f"{p}.joint_margin must be in [0, 0.2] rad, got {self.joint_margin}")
         require(self.limit_band >= 0 and self.limit_gain >= 0, f"{p}.limit_band and limit_gain must be >= 0")
@@ -159,16 +188,18 @@ class KinematicParams:
                 f"{p}.approach_rise_s and approach_release_s must be > 0 [s]")
         require(self.obstacle_velocity_tau_s > 0, f"{p}.obstacle_velocity_tau_s must be > 0 [s]")
         require(self.obstacle_speed_max > 0, f"{p}.obstacle_speed_max must be > 0 [m/s]")
+        require(self.link_memory_s > 0, f"{p}.link_memory_s must be > 0 [s]")
 
 
 def reduced_null_motion(v: np.ndarray, jac: np.ndarray, nproj: np.ndarray, dq0: np.ndarray,
-                        damping: float, v_floor: float) -> np.ndarray:
+                        damping: float, v_floor: float, z_max: float = math.inf) -> np.ndarray:
     """The dimension-reduction solution (15)-(18): the minimum-norm z [rad/s] with
 
         vᵀ J (θ̇_0 + N z) = vᵀ v,
 
     i.e. the point(s) of J move by v as projected on v, through the null space N only
-    (the EE task θ̇_0 untouched). Damped as rᵀ/(r rᵀ + ε²), ε = damping·sqrt(|v|²+v_floor²).
+    (the EE task θ̇_0 untouched). Damped as rᵀ/(r rᵀ + ε²), ε = damping·sqrt(|v|²+v_floor²)
+    and ε ≥ |s|/(2 z_max), s = vᵀv − vᵀJθ̇_0 (then |z| ≤ z_max [rad/s]).
     """
     vv = float(v @ v)
     if vv == 0.0:
@@ -176,8 +207,78 @@ def reduced_null_motion(v: np.ndarray, jac: np.ndarray, nproj: np.ndarray, dq0: 
     vj = v @ jac
     row = vj @ nproj
     s = vv - float(vj @ dq0)
-    eps2 = damping * damping * (vv + v_floor * v_floor)
+    eps2 = max(damping * damping * (vv + v_floor * v_floor), s * s / (4.0 * z_max * z_max))
     return row * (s / (float(row @ row) + eps2))
+
+
+def stacked_null_motion(vjs: np.ndarray, vvs: np.ndarray, nproj: np.ndarray, dq0: np.ndarray,
+                        damping: float, v_floor: float, z_max: float = math.inf) -> np.ndarray:
+    """(17) for several rows at once: the minimum-norm z [rad/s] with vj_i·(θ̇_0 + N z) = vv_i
+    for every row (vj_i = v_iᵀ J_i, vv_i = v_iᵀ v_i), damped per row like
+    ``reduced_null_motion``: z = Rᵀ (R Rᵀ + E)⁻¹ s, R = vj N, s = vv − vj θ̇_0,
+    E_ii = max(damping² (vv_i + v_floor²), s_i²/(4 z_max²))."""
+    R = vjs @ nproj
+    s = vvs - vjs @ dq0
+    G = R @ R.T + np.diag(np.maximum(damping * damping * (vvs + v_floor * v_floor), s * s / (4.0 * z_max * z_max)))
+    return R.T @ np.linalg.solve(G, s)
+
+
+def avoidance_null_motion(v: np.ndarray, jac: np.ndarray, extra: list[tuple[np.ndarray, np.ndarray]],
+                          nproj: np.ndarray, dq0: np.ndarray, damping: float, v_floor: float,
+                          z_max: float = math.inf) -> np.ndarray:
+    """z_o: (10)/(17) for the closest point (v, jac) as an equality, the other links'
+    rows ``extra`` [(v_k, J_k)] as inequalities v_kᵀ J_k θ̇ ≥ v_kᵀ v_k, by an active set
+    (a violated row joins the stack, which is solved again). With every extra row met
+    this is ``reduced_null_motion``."""
+    z = reduced_null_motion(v, jac, nproj, dq0, damping, v_floor, z_max)
+    if not extra:
+        return z
+    vjs, vvs = [v @ jac], [float(v @ v)]
+    rows = [(vk @ jk, float(vk @ vk)) for vk, jk in extra]
+    active = [False] * len(rows)
+    for _ in range(len(rows)):
+        dq = dq0 + nproj @ z
+        added = False
+        for k, (vj, vv) in enumerate(rows):
+            if not active[k] and float(vj @ dq) < vv:
+                active[k] = added = True
+                vjs.append(vj)
+                vvs.append(vv)
+        if not added:
+            break
+        z = stacked_null_motion(np.array(vjs), np.array(vvs), nproj, dq0, damping, v_floor, z_max)
+    return z
+
+
+def other_link_rows(pts: np.ndarray, radii: np.ndarray, l: int, d: float, p_co: np.ndarray,
+                    mem: np.ndarray, mem_w: np.ndarray, beta: float, p: "KinematicParams",
+                    point_jacobian) -> list[tuple[np.ndarray, np.ndarray]]:
+    """[(v_k, J_k)] of the links other than the reported l (the readable form of
+    ``slave.kinematic_kernel.extra_rows``): for segment j (pts[j] → pts[j+1], link j+1)
+    its closest point to p_co (weight 1) or to the point remembered for it (mem[j],
+    weight mem_w[j]), d_j = max(surface distance, d), v = w β γ(d_j) v_max along the
+    outward normal; ``point_jacobian(j, point)`` is the (3, 7) Jacobian on link j+1."""
+    out = []
+    for j in range(N_JOINTS):
+        if j + 1 == l:
+            continue
+        best = None
+        a, ab = pts[j], pts[j + 1] - pts[j]
+        den = float(ab @ ab)
+        for o, w in ((p_co, 1.0), (mem[j], float(mem_w[j]))):
+            if w <= 0.0:
+                continue
+            t = min(max(float((o - a) @ ab) / den, 0.0), 1.0) if den > 0 else 0.0
+            q = a + t * ab
+            nrm = float(np.linalg.norm(q - o))
+            if nrm < 1e-9:
+                continue
+            sp = w * beta * avoiding_speed(max(nrm - radii[j], d), p.d_o, p.d_c, p.v_max)
+            if sp > 0.0 and (best is None or sp > best[0]):
+                best = (sp, q, (q - o) / nrm)
+        if best is not None:
+            out.append((best[0] * best[2], point_jacobian(j, best[1])))
+    return out
 
 
 def blend_alpha(d: float, d_o: float, d_r: float) -> float:
@@ -196,6 +297,13 @@ def avoiding_speed(d: float, d_o: float, d_c: float, v_max: float) -> float:
     if d <= d_c:
         return v_max
     return v_max * (d_o - d) / (d_o - d_c)
+
+
+def arm_radii(arm: str = "right") -> np.ndarray:
+    """(7,) collision-capsule radius [m] of each arm link (segment joint point k → k+1,
+    the last W2 → EE), from the model file: the sim's and perception's arm geometry."""
+    by_link = {c.link: c.radius for c in capsules()}
+    return np.array([by_link[f"{arm}_{name}"] for name in ARM_LINKS], dtype=float)
 
 
 def _vec(x, n: int, what: str) -> np.ndarray:
@@ -229,11 +337,12 @@ class KinematicController:
                                   vmax=params.velocity_fraction * VELOCITY_LIMITS,
                                   band=params.limit_band, gain=params.limit_gain, brake=params.limit_brake)
         self._v_co = ObstacleVelocity(params.obstacle_velocity_tau_s, params.obstacle_speed_max)
+        self._radii = arm_radii(kin.arm)
         self._ridx = list(RESTORATION_POINTS)
         self._parallel = ParallelSystem(kin, self.limits, params.k_p, params.w0, params.lambda_max,
                                         RESTORATION_POINTS)
         if self.fast:
-            self._snap_d = FKSnapshot(kin, RESTORATION_POINTS)
+            self._snap_d = FKSnapshot(kin, RESTORATION_POINTS, all_points=True)
             self._snap_r = FKSnapshot(kin, RESTORATION_POINTS)
             self._ridx_arr = np.array(RESTORATION_POINTS, dtype=np.int64)
             prm = {**{f: getattr(params, f) for f in PARAM_NAMES}, "limit_band": self.limits.band}
@@ -254,6 +363,8 @@ class KinematicController:
         self._parallel.reset(q)
         self._x_hold = self._kin.ee_position(q)
         self._n_last = None  # last valid avoiding direction (p_cr on p_co gives none)
+        self._mem = np.zeros((N_JOINTS, 3))  # [m] per link: p_co when it was last the closest link
+        self._mem_age = np.full(N_JOINTS, math.inf)  # [s] since then
         self._v_co.reset()
         self.beta = 0.0  # approach gate of (8), slave.approach
         self._beta_close = 0.0  # its filtered closing-speed part
@@ -303,17 +414,23 @@ class KinematicController:
         return x_d, xdot_d
 
     def _obstacle(self, dt, collision):
-        """(d, α, n, |ẋ_o| of (8), β_near, n·v_co, l, p_cr) for this tick; zeros when
-        nothing is near. The gate β itself needs the task velocity (in the tick)."""
+        """(d, α, n, |ẋ_o| of (8), β_near, n·v_co, l, p_cr, p_co) for this tick; zeros
+        when nothing is near. The gate β itself needs the task velocity (in the tick).
+        Also keeps the per-link memory of obstacle points (``link_weights``)."""
         p = self.params
+        self._mem_age += dt
         if collision is None or not collision.obstacle:
             self._v_co.update(dt, None)
-            return NO_OBSTACLE_DISTANCE_M, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3
+            self._mem_age[:] = math.inf
+            return NO_OBSTACLE_DISTANCE_M, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3, _ZERO3
         d = d_meas = float(collision.d)
         if not self.avoidance:
-            return d_meas, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3
+            return d_meas, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3, _ZERO3
         p_cr = np.asarray(collision.p_cr, dtype=float)
         p_co = np.asarray(collision.p_co, dtype=float)
+        if int(collision.links_above) >= 1:
+            self._mem[int(collision.links_above) - 1] = p_co
+            self._mem_age[int(collision.links_above) - 1] = 0.0
         v_co = self._v_co.update(dt, p_co)
         diff = p_cr - p_co
         nrm = math.sqrt(float(diff @ diff))
@@ -322,10 +439,15 @@ class KinematicController:
         alpha = blend_alpha(d, p.d_o, p.d_r)
         speed = avoiding_speed(d, p.d_o, p.d_c, p.v_max)
         if speed == 0.0 or self._n_last is None:
-            return d_meas, alpha, _ZERO3, 0.0, 0.0, 0.0, 0, p_cr
+            return d_meas, alpha, _ZERO3, 0.0, 0.0, 0.0, 0, p_cr, p_co
         n = self._n_last
         b_near = near_gate(d, p.d_s, p.d_s_band) if p.approach_gate else 1.0
-        return d_meas, alpha, n, speed, b_near, float(n @ v_co), int(collision.links_above), p_cr
+        return d_meas, alpha, n, speed, b_near, float(n @ v_co), int(collision.links_above), p_cr, p_co
+
+    def link_weights(self) -> np.ndarray:
+        """(7,) weight of each link's remembered obstacle point: 1 just after the link was
+        the closest one, falling linearly to 0 over ``link_memory_s``."""
+        return np.maximum(0.0, 1.0 - self._mem_age / self.params.link_memory_s)
 
     def step(self, dt: float, x_d, xdot_d, collision: ArmCollision | None):
         """One tick of dt [s]: target x_d [m] (None: hold the last one), feed-forward
@@ -335,9 +457,9 @@ class KinematicController:
         x_d, xdot_d = self._check(dt, x_d, xdot_d, collision)
         if x_d is not self._x_hold:
             self._x_hold = x_d.copy()
-        d, alpha, n, speed, b_near, v_obs_n, l, p_cr = self._obstacle(float(dt), collision)
+        d, alpha, n, speed, b_near, v_obs_n, l, p_cr, p_co = self._obstacle(float(dt), collision)
         restore = self.restoration and alpha < 1.0 and self.params.k_r > 0
-        ob = (n, speed, b_near, v_obs_n, l, p_cr)
+        ob = (n, speed, b_near, v_obs_n, l, p_cr, p_co, d)
         if self.fast:
             q_new, dq = self._step_fast(dt, x_d, xdot_d, alpha, ob, restore)
         else:
@@ -348,16 +470,17 @@ class KinematicController:
 
     def _step_fast(self, dt, x_d, xdot_d, alpha, ob, restore):
         sd, sr, lim, par = self._snap_d, self._snap_r, self.limits, self._parallel
-        n, speed, b_near, v_obs_n, l, p_cr = ob
+        n, speed, b_near, v_obs_n, l, p_cr, p_co, d = ob
         # one compiled signature: numba types read-only arrays separately
-        x_d, xdot_d, n, p_cr = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, n, p_cr))
+        x_d, xdot_d, n, p_cr, p_co = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, n, p_cr, p_co))
         sd.update(self._q)
         sr.update(par.q)
         (q_new, dq, qr_new, e_x, xdot_e, self.xdot_o, self._beta_close, self.beta, self.z_o, self.z_r,
          self.manipulability, self.damping) = tick(
             self._q, par.q, float(dt), x_d, xdot_d, sd.J6, sd.P, sr.J6, sr.P, n, float(speed),
             float(b_near), float(v_obs_n), float(self._beta_close), l, p_cr, alpha, restore,
-                              self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax)
+            self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax, sd.A, self._radii, float(d), p_co,
+            self._mem, self.link_weights(), self.params.multi_link)
         par.points, par.x_e, par.q = sr.P[:-1].copy(), sr.P[-1].copy(), qr_new
         self.x_e, self.e_x, self.xdot_e = sd.P[-1].copy(), e_x, xdot_e
         return q_new, dq
@@ -365,7 +488,7 @@ class KinematicController:
     def _step_reference(self, dt, x_d, xdot_d, alpha, ob, restore):
         """The readable numpy version of the same tick, through ArmKinematics and slave.pinv."""
         p, kin, q, lim = self.params, self._kin, self._q, self.limits
-        n, speed, b_near, v_obs_n, l, p_cr = ob
+        n, speed, b_near, v_obs_n, l, p_cr, p_co, d = ob
         pts = kin.joint_points(q)
         jac = kin.ee_jacobian(q)
         x_e = pts[EE_INDEX]
@@ -387,8 +510,12 @@ class KinematicController:
         tau = p.approach_rise_s if b_close > self._beta_close else p.approach_release_s
         beta_f = self._beta_close + (1.0 - math.exp(-dt / tau)) * (b_close - self._beta_close)
         beta = max(b_near, beta_f)
+        extra = []
         if j_o is not None:
             xdot_o = (beta * speed) * n
+            if p.multi_link and float(xdot_o @ xdot_o) > 0.0:
+                extra = other_link_rows(pts, self._radii, l, d, p_co, self._mem, self.link_weights(), beta, p,
+                                        lambda j, pt: kin.point_jacobian(q, j, pt))
 
         if restore:  # Jacobians at θ_d before the parallel system moves the FK cache to θ_r
             j_r = np.vstack([kin.point_jacobian(q, i - 1, pts[i]) for i in self._ridx])
@@ -401,10 +528,12 @@ class KinematicController:
         def null(nw, dq0):  # α z_o (17) + (1 − α) z_r (18) on the free joints
             z = np.zeros(N_JOINTS)
             if j_o is not None and float(xdot_o @ xdot_o) > 0.0:
-                zs["o"] = reduced_null_motion(xdot_o, j_o, nw, dq0, p.row_damping, p.row_velocity_floor)
+                zs["o"] = avoidance_null_motion(xdot_o, j_o, extra, nw, dq0, p.row_damping, p.row_velocity_floor,
+                                                p.row_z_max)
                 z = z + alpha * zs["o"]
             if xdot_r is not None and float(xdot_r @ xdot_r) > 0.0:
-                zs["r"] = reduced_null_motion(xdot_r, j_r, nw, dq0, p.row_damping, p.row_velocity_floor)
+                zs["r"] = reduced_null_motion(xdot_r, j_r, nw, dq0, p.row_damping, p.row_velocity_floor,
+                                              p.row_z_max)
                 z = z + (1.0 - alpha) * zs["r"]
             return z
 

@@ -29,14 +29,16 @@ VIOLATION_TOL = 1e-12  # [rad/s] as slave.joint_clamping
 # order of the float parameters of ``tick`` (packed once by the controller)
 PARAM_NAMES = ("k_e", "xdot_max", "k_r", "k_p", "w0", "lambda_max", "row_damping",
                "row_velocity_floor", "limit_band", "limit_gain", "limit_brake",
-               "approach_speed_ref", "approach_rise_s", "approach_release_s")
+               "approach_speed_ref", "approach_rise_s", "approach_release_s", "d_o", "d_c", "v_max",
+               "row_z_max")
 
 
 class FKSnapshot:
     """FK + joint Jacobians of one posture with a private Pinocchio data: the restoration
-    points and the EE (rows of ``P``) and the world spatial Jacobian ``J6`` (6, 7)."""
+    points and the EE (rows of ``P``), with ``all_points`` every joint point and the EE
+    (rows of ``A``), and the world spatial Jacobian ``J6`` (6, 7)."""
 
-    def __init__(self, kin: ArmKinematics, point_indices: tuple[int, ...]) -> None:
+    def __init__(self, kin: ArmKinematics, point_indices: tuple[int, ...], all_points: bool = False) -> None:
         self.model = kin.model
         self.data = kin.model.createData()
         fid = self.model.getFrameId(f"{kin.arm}_gripper")
@@ -46,16 +48,24 @@ class FKSnapshot:
         self._ee_local = np.array(frame.placement.translation)
         self._idx = tuple(int(i) + 1 for i in point_indices)  # joint point i = oMi[i + 1]
         self.P = np.zeros((len(self._idx) + 1, 3))  # [m] points, then the EE
+        self._all = bool(all_points)
+        self.A = np.zeros((N_JOINTS + 1, 3))  # [m] all joint points S0..W2, then the EE (if all_points)
         self.J6 = np.zeros((6, N_JOINTS))
 
     def update(self, q: np.ndarray) -> None:
         pin.computeJointJacobians(self.model, self.data, q)
         omi = self.data.oMi
-        P = self.P
-        for r, i in enumerate(self._idx):
-            P[r] = omi[i].translation
+        P, A = self.P, self.A
+        if self._all:
+            for i in range(N_JOINTS):
+                A[i] = omi[i + 1].translation
+            for r, i in enumerate(self._idx):
+                P[r] = A[i - 1]
+        else:
+            for r, i in enumerate(self._idx):
+                P[r] = omi[i].translation
         m = omi[N_JOINTS]
-        P[-1] = m.rotation @ self._ee_local + m.translation
+        P[-1] = A[N_JOINTS] = m.rotation @ self._ee_local + m.translation
         self.J6 = self.data.J
 
 
@@ -157,8 +167,9 @@ def _rowvec(v, J):
 
 
 @njit(cache=True)
-def _reduced(vj, vv, nproj, dq0, damping, v_floor):
-    """(17)/(18) given vj = vᵀJ and vv = vᵀv: z = rᵀ (vv − vj·dq0)/(r rᵀ + ε²), r = vj N."""
+def _reduced(vj, vv, nproj, dq0, damping, v_floor, z_max):
+    """(17)/(18) given vj = vᵀJ and vv = vᵀv: z = rᵀ (vv − vj·dq0)/(r rᵀ + ε²), r = vj N,
+    ε² = max(damping² (vv + v_floor²), s²/(4 z_max²)) (so |z| ≤ z_max, s = vv − vj·dq0)."""
     row = np.zeros(N_JOINTS)
     for j in range(N_JOINTS):
         s = 0.0
@@ -170,15 +181,162 @@ def _reduced(vj, vv, nproj, dq0, damping, v_floor):
     for j in range(N_JOINTS):
         s -= vj[j] * dq0[j]
         rr += row[j] * row[j]
-    f = s / (rr + damping * damping * (vv + v_floor * v_floor))
+    eps2 = max(damping * damping * (vv + v_floor * v_floor), s * s / (4.0 * z_max * z_max))
+    f = s / (rr + eps2)
     return row * f
 
 
 @njit(cache=True)
-def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, vv_r, a_r, damping, v_floor):
+def _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max):
+    """Stacked form of (17) for m rows: the minimum-norm z [rad/s] with
+    vj_i · (dq0 + N z) = vv_i for every row i < m, damped as Rᵀ (R Rᵀ + E)⁻¹ s, R rows
+    r_i = vj_i N, s_i = vv_i − vj_i·dq0, E_ii = max(damping² (vv_i + v_floor²),
+    s_i²/(4 z_max²)) (with m = 1 this is ``_reduced``). R Rᵀ + E is SPD (E > 0): solved by Cholesky."""
+    R = np.zeros((m, N_JOINTS))
+    s = np.zeros(m)
+    for i in range(m):
+        for j in range(N_JOINTS):
+            acc = 0.0
+            for k in range(N_JOINTS):
+                acc += vj[i, k] * nproj[k, j]
+            R[i, j] = acc
+        acc = vv[i]
+        for j in range(N_JOINTS):
+            acc -= vj[i, j] * dq0[j]
+        s[i] = acc
+    L = np.zeros((m, m))
+    for i in range(m):
+        for k in range(i + 1):
+            g = 0.0
+            for j in range(N_JOINTS):
+                g += R[i, j] * R[k, j]
+            if i == k:
+                g += max(damping * damping * (vv[i] + v_floor * v_floor), s[i] * s[i] / (4.0 * z_max * z_max))
+            for c in range(k):
+                g -= L[i, c] * L[k, c]
+            if i == k:
+                L[i, i] = math.sqrt(max(g, 1e-300))
+            else:
+                L[i, k] = g / L[k, k]
+    y = np.zeros(m)
+    for i in range(m):  # L y = s
+        acc = s[i]
+        for c in range(i):
+            acc -= L[i, c] * y[c]
+        y[i] = acc / L[i, i]
+    for i in range(m - 1, -1, -1):  # Lᵀ x = y
+        acc = y[i]
+        for c in range(i + 1, m):
+            acc -= L[c, i] * y[c]
+        y[i] = acc / L[i, i]
+    z = np.zeros(N_JOINTS)
+    for i in range(m):
+        for j in range(N_JOINTS):
+            z[j] += R[i, j] * y[i]
+    return z
+
+
+@njit(cache=True)
+def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max):
+    """z_o of (17) for the closest point (an equality row, the paper's (10)) with the
+    other links' rows as inequalities vj_k·θ̇ ≥ vv_k ("move away at least this fast"),
+    by an active set: a row is added (as an equality) when the solution so far violates
+    it, and the stack is solved again (``_stacked``); at most nx passes. A row that is
+    met is left out, so with one link near this is exactly ``_reduced``."""
+    z = _reduced(vj_o, vv_o, nproj, dq0, damping, v_floor, z_max)
+    if nx == 0:
+        return z
+    act = np.zeros(nx, dtype=np.bool_)
+    vj = np.zeros((nx + 1, N_JOINTS))
+    vv = np.zeros(nx + 1)
+    vj[0] = vj_o
+    vv[0] = vv_o
+    m = 1
+    for _ in range(nx):
+        dq = dq0 + _matvec7(nproj, z)
+        added = False
+        for k in range(nx):
+            if act[k]:
+                continue
+            ach = 0.0
+            for j in range(N_JOINTS):
+                ach += ex_vj[k, j] * dq[j]
+            if ach < ex_vv[k]:
+                act[k] = True
+                vj[m] = ex_vj[k]
+                vv[m] = ex_vv[k]
+                m += 1
+                added = True
+        if not added:
+            break
+        z = _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max)
+    return z
+
+
+@njit(cache=True)
+def avoid_speed(d, d_o, d_c, v_max):
+    """|ẋ_o| of (8): 0 at d ≥ d_o, v_max at d ≤ d_c, linear between."""
+    if d >= d_o:
+        return 0.0
+    if d <= d_c:
+        return v_max
+    return v_max * (d_o - d) / (d_o - d_c)
+
+
+@njit(cache=True)
+def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max):
+    """Avoidance rows of the links other than the reported one (l): for arm segment j
+    (joint point j → j+1, radius radii[j], link j+1) its closest point p to an obstacle
+    point o, d_j = max(|p − o| − radii[j], d), speed w β γ(d_j) v_max along (p − o)/|p − o|,
+    o the current p_co (w = 1) or the point remembered for that link (``mem[j]``, weight
+    ``mem_w[j]``), whichever asks more. d_j is never below the reported d (the closest
+    distance). Returns (rows vᵀJ_j (7, 7), vᵀv (7,), count)."""
+    vj = np.zeros((N_JOINTS, N_JOINTS))
+    vv = np.zeros(N_JOINTS)
+    m = 0
+    for j in range(N_JOINTS):
+        if j + 1 == l:
+            continue
+        best = 0.0
+        bp = np.zeros(3)
+        bn = np.zeros(3)
+        a = A[j]
+        ab = A[j + 1] - a
+        den = ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]
+        for c in range(2):
+            w = 1.0 if c == 0 else mem_w[j]
+            if w <= 0.0:
+                continue
+            o = p_co if c == 0 else mem[j]
+            t = 0.0
+            if den > 0.0:
+                t = ((o[0] - a[0]) * ab[0] + (o[1] - a[1]) * ab[1] + (o[2] - a[2]) * ab[2]) / den
+                t = min(max(t, 0.0), 1.0)
+            p = a + t * ab
+            diff = p - o
+            nrm = math.sqrt(diff[0] ** 2 + diff[1] ** 2 + diff[2] ** 2)
+            if nrm < 1e-9:
+                continue
+            sp = w * beta * avoid_speed(max(nrm - radii[j], d), d_o, d_c, v_max)
+            if sp > best:
+                best = sp
+                bp = p
+                bn = diff / nrm
+        if best > 0.0:
+            v = best * bn
+            vj[m] = _rowvec(v, point_jac(J6, bp, j + 1))
+            vv[m] = best * best
+            m += 1
+    return vj, vv, m
+
+
+@njit(cache=True)
+def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, vv_r, a_r, damping, v_floor,
+             ex_vj, ex_vv, nx, z_max):
     """Clamping with task re-solution and null-space scaling, as
     ``slave.joint_clamping.clamped_solve`` with the null term a_o z_o + a_r z_r of (17),
-    (18) recomputed from N_W on every pass. Returns (θ̇, z_o, z_r) of the last pass."""
+    (18) recomputed from N_W on every pass (z_o with the other links' rows ex_vj, ex_vv
+    of ``extra_rows``, ``_avoid_z``). Returns (θ̇, z_o, z_r) of the last pass."""
     free = np.ones(N_JOINTS)
     dq_sat = np.zeros(N_JOINTS)
     dq = np.zeros(N_JOINTS)
@@ -208,10 +366,10 @@ def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, v
         else:
             z = np.zeros(N_JOINTS)
             if vv_o > 0.0:
-                z_o = _reduced(vj_o, vv_o, nfull, dq0, damping, v_floor)
+                z_o = _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nfull, dq0, damping, v_floor, z_max)
                 z += a_o * z_o
             if vv_r > 0.0:
-                z_r = _reduced(vj_r, vv_r, nfull, dq0, damping, v_floor)
+                z_r = _reduced(vj_r, vv_r, nfull, dq0, damping, v_floor, z_max)
                 z += a_r * z_r
             zn = _matvec7(nfull, z)
             sc = 1.0  # null-space scaling: largest s in [0, 1] keeping every |θ̇_i| <= vmax_i
@@ -234,18 +392,22 @@ def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, v
 
 @njit(cache=True)
 def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs_n, beta_prev, l, p_cr,
-         alpha, restore, ridx, prm, lo, hi, vmax):
+         alpha, restore, ridx, prm, lo, hi, vmax, Ad, radii, d, p_co, mem, mem_w, multi):
     """One tick of the kinematic level and of the parallel system (see the controller).
 
     Pd, Pr: rows = restoration points (joint point indices ``ridx``) then the EE, of θ_d
     and θ_r. ndir: unit avoiding direction n, speed: |ẋ_o| of the paper's (8) [m/s],
     beta_near: the distance part of the approach gate, v_obs_n: n · obstacle-point
     velocity [m/s], beta_prev: the filtered closing part of the gate of the last tick.
+    Ad: all joint points and the EE of θ_d, radii: arm capsule radii, d, p_co: the
+    reported distance and obstacle point, mem, mem_w: remembered obstacle points per
+    link and their weights, multi: rows for the other links too (``extra_rows``).
     Returns (θ_d+, θ̇_d, θ_r+, e_x, ẋ_e, ẋ_o, β_close filtered, β, z_o, z_r, w, λ).
     """
     k_e, xdot_max, k_r, k_p = prm[0], prm[1], prm[2], prm[3]
     w0, lam_max, damping, v_floor, band, gain = prm[4], prm[5], prm[6], prm[7], prm[8], prm[9]
     brake, v_ref, rise, release = prm[10], prm[11], prm[12], prm[13]
+    d_o, d_c, v_max, z_max = prm[14], prm[15], prm[16], prm[17]
     nr = ridx.shape[0]
     x_e = Pd[nr]
     e_x = x_d - x_e
@@ -277,6 +439,11 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
         xdot_o = (beta * speed) * ndir
         vj_o = _rowvec(xdot_o, jo)
     vv_o = xdot_o[0] ** 2 + xdot_o[1] ** 2 + xdot_o[2] ** 2
+    ex_vj = np.zeros((N_JOINTS, N_JOINTS))
+    ex_vv = np.zeros(N_JOINTS)
+    nx = 0
+    if multi and vv_o > 0.0:
+        ex_vj, ex_vv, nx = extra_rows(Ad, J6d, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max)
 
     # parallel system (11), EE closed on the θ_d EE, same clamping as θ_d
     xe_r = Pr[nr]
@@ -284,7 +451,7 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
     lbr, ubr = _bounds(qr, lo, hi, brake)
     zero7 = np.zeros(N_JOINTS)
     dqr, _, _ = _clamped(jer, xdot_e + k_p * (x_e - xe_r), _push(qr, lo, hi, band, gain), vmax, lbr, ubr, w0, lam_max,
-                         zero7, 0.0, 0.0, zero7, 0.0, 0.0, damping, v_floor)
+                         zero7, 0.0, 0.0, zero7, 0.0, 0.0, damping, v_floor, ex_vj, ex_vv, 0, z_max)
     qr_new = np.minimum(np.maximum(qr + dt * dqr, lo), hi)
 
     vj_r = np.zeros(N_JOINTS)
@@ -297,7 +464,7 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
 
     lb, ub = _bounds(q, lo, hi, brake)
     dq, z_o, z_r = _clamped(je, xdot_e, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, alpha, vj_r, vv_r, 1.0 - alpha,
-                            damping, v_floor)  # (21) with clamping
+                            damping, v_floor, ex_vj, ex_vv, nx, z_max)  # (21) with clamping
     q_int = q + dt * dq
     q_new = np.minimum(np.maximum(q_int, lo), hi)
     for i in range(N_JOINTS):

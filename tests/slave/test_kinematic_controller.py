@@ -277,3 +277,84 @@ def test_joint_limits_never_violated_random_targets(kin):
 # --- speed ---------------------------------------------------------------------------
 def test_kinematic_tick_under_100us():
     assert bench_kinematic_tick_us(repeats=1500, warmup=200) < 100.0
+
+
+# --- several links at once (multi_link) ------------------------------------------------
+def _rows(kin, rng, n_extra):
+    q = NATURAL_POSTURE + rng.uniform(-0.3, 0.3, 7)
+    jac = kin.ee_jacobian(q)
+    jp = jac.T @ np.linalg.inv(jac @ jac.T)
+    nproj = np.eye(7) - jp @ jac
+    dq0 = jp @ rng.uniform(-0.1, 0.1, 3)
+    pts = kin.joint_points(q)
+    v = rng.uniform(-0.2, 0.2, 3)
+    j_main = kin.point_jacobian(q, 3, pts[3] + 0.05 * (pts[4] - pts[3]))
+    extra = [(rng.uniform(-0.2, 0.2, 3), kin.point_jacobian(q, k, 0.5 * (pts[k] + pts[k + 1]))) for k in (1, 5, 6)[:n_extra]]
+    return v, j_main, extra, nproj, dq0
+
+
+def test_other_link_rows_are_inequalities_met_by_the_active_set(kin):
+    """avoidance_null_motion: the closest point's row of (10) as an equality, the other
+    links' rows as v_kᵀ J_k θ̇ ≥ v_kᵀ v_k. Checked on random postures and rows (2 other
+    links: W2 spins in the null space without moving points on the arm's axis, so three
+    rows are what it can meet): with every other row already met by (17) alone it is
+    exactly (17); otherwise
+    the rows the single-row solution violated end up met (to 1e-6 relative, nearly
+    undamped) whenever the stack is solvable, and the compiled ``_avoid_z`` gives the
+    same z as the numpy version (to 1e-12 rad/s at the default damping)."""
+    from slave.kinematic_controller import avoidance_null_motion
+    rng = np.random.default_rng(3)
+    damping, floor = 1e-6, 0.0
+    n_active = n_met = 0
+    for _ in range(100):
+        v, jm, extra, nproj, dq0 = _rows(kin, rng, 2)
+        z = avoidance_null_motion(v, jm, extra, nproj, dq0, damping, floor)  # z_max = inf
+        z1 = reduced_null_motion(v, jm, nproj, dq0, damping, floor)
+        dq, dq1 = dq0 + nproj @ z, dq0 + nproj @ z1
+        ratio = np.array([float(vk @ jk @ dq) / float(vk @ vk) for vk, jk in extra])
+        ratio1 = np.array([float(vk @ jk @ dq1) / float(vk @ vk) for vk, jk in extra])
+        if (ratio1 >= 1.0).all():
+            assert np.array_equal(z, z1)
+        else:
+            n_active += 1
+            R = np.vstack([v @ jm @ nproj] + [vk @ jk @ nproj for vk, jk in extra])
+            if np.linalg.svd(R, compute_uv=False)[-1] > 1e-3:  # the full stack is solvable
+                n_met += 1
+                assert abs(float(v @ jm @ dq) - float(v @ v)) < 1e-6 * float(v @ v)  # closest point: equality
+                assert ratio[ratio1 < 1.0].min() > 1.0 - 1e-6, (ratio, ratio1)
+        # the compiled version, at the default damping (nearly undamped the stack is too
+        # ill-conditioned for two solvers to agree to 1e-12)
+        p = KinematicParams()
+        z = avoidance_null_motion(v, jm, extra, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max)
+        vj_x = np.array([vk @ jk for vk, jk in extra])
+        vv_x = np.array([float(vk @ vk) for vk, _ in extra])
+        zk = kk._avoid_z(v @ jm, float(v @ v), vj_x, vv_x, len(extra), nproj, dq0, p.row_damping,
+                         p.row_velocity_floor, p.row_z_max)
+        assert np.abs(zk - z).max() < 1e-12
+    assert n_active >= 20 and n_met >= 10, (n_active, n_met)  # the active set really did something
+
+
+
+
+def test_poorly_placed_row_asks_at_most_row_z_max(kin):
+    """A point the null space hardly moves along v (|vᵀJN| ~ 1e-3 |v| m/rad, far below
+    row_damping): (17) alone would answer with |z| up to |v|/(2 row_damping) = 15 rad/s at
+    v = 0.3 m/s; row_z_max bounds it (here 5 rad/s, to 1e-12), and a well-placed row is
+    unchanged by the bound."""
+    rng = np.random.default_rng(11)
+    q = NATURAL_POSTURE
+    jac = kin.ee_jacobian(q)
+    jp = jac.T @ np.linalg.inv(jac @ jac.T)
+    nproj = np.eye(7) - jp @ jac
+    v = np.array([0.0, 0.0, 0.3])
+    j_good = kin.point_jacobian(q, 3, kin.joint_points(q)[3])
+    d = nproj @ rng.normal(size=7)
+    j_bad = np.outer(v / 0.3, d / np.linalg.norm(d)) * 0.01 + 1e-3 * rng.normal(size=(3, 7)) @ (np.eye(7) - nproj)
+    z_inf = reduced_null_motion(v, j_bad, nproj, np.zeros(7), 0.01, 0.002)
+    z_cap = reduced_null_motion(v, j_bad, nproj, np.zeros(7), 0.01, 0.002, 5.0)
+    assert np.linalg.norm(z_inf) > 9.0  # unbounded: far beyond what the joints can do
+    assert np.linalg.norm(z_cap) <= 5.0 + 1e-12
+    good_inf = reduced_null_motion(v, j_good, nproj, np.zeros(7), 0.01, 0.002)
+    good_cap = reduced_null_motion(v, j_good, nproj, np.zeros(7), 0.01, 0.002, 5.0)
+    assert np.linalg.norm(good_inf) < 5.0
+    assert 0.9 * np.linalg.norm(good_inf) <= np.linalg.norm(good_cap) <= np.linalg.norm(good_inf)

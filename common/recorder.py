@@ -227,7 +227,8 @@ def bench_record(n_messages: int = 50_000, *, timeout_s: float = 120.0) -> dict:
     ep = f"tcp/127.0.0.1:{port}"
     first: list[int] = []
     with tempfile.TemporaryDirectory() as tmp, \
-            ZenohBus.open(NetConfig(mode="peer", robot=robot, listen=(ep,), connect=())) as bus:
+            ZenohBus.open(NetConfig(mode="peer", robot=robot, listen=(ep,), connect=()),
+                          direct_callbacks=False) as bus:  # as `telerobot record` opens it
         rec = Recorder(bus, os.path.join(tmp, "bench.mcap"), {"scenario": "bench"}, publish_events=False)
         bus.tap(lambda *_: first or first.append(time.monotonic_ns()), "slave/state")
         proc = subprocess.Popen([sys.executable, "-m", "common.recorder", "--bench-publish", ep, robot,

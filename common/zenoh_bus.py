@@ -18,7 +18,11 @@ wake-up per message; measured on the same messages side by side (two subscribers
 each kind) it added p50 0.05-0.1 ms and delayed 0.2-1.5 % of them by more than 1 ms (5-7 %
 while the main thread held the GIL) on this shared 2-core machine. Our callbacks only
 queue bytes under a short lock and never publish, so holding a Zenoh thread for them
-is short and cannot re-enter a publisher.
+is short and cannot re-enter a publisher. The price is throughput: a direct callback
+needs the GIL on Zenoh's receive thread, so a GIL-busy process stalls its own intake.
+The recorder, which must keep up with everything rather than react fast, opens its bus
+with ``direct_callbacks=False``: Zenoh then queues samples without the GIL (measured
+with ``telerobot bench``'s record workload: 6.5k msg/s direct vs 12-15k indirect).
 """
 from __future__ import annotations
 
@@ -37,13 +41,13 @@ log = logging.getLogger(__name__)
 DROPPABLE_TOPICS = frozenset({"perception/depth", "perception/superpixels", "world/state"})
 # Sent at once, not batched: these are on the control loop's critical path.
 EXPRESS_TOPICS = frozenset({"master/command", "perception/collision", "slave/state"})
-DIRECT_CALLBACKS = True  # run callbacks on Zenoh's receiving thread (see the module docstring)
 
 
 class ZenohBus(Bus):
     """A Bus over one Zenoh session. Use as a context manager or call :meth:`close`."""
 
-    def __init__(self, session, robot: str = "baxter", *, owns_session: bool = True) -> None:
+    def __init__(self, session, robot: str = "baxter", *, owns_session: bool = True,
+                 direct_callbacks: bool = True) -> None:
         import zenoh
 
         self._z = zenoh
@@ -56,9 +60,13 @@ class ZenohBus(Bus):
         self._subscribers: list[object] = []
         self._closed = False
         self.callback_errors = 0
+        self.direct_callbacks = direct_callbacks  # see the module docstring
 
     @classmethod
-    def open(cls, netconfig: NetConfig | None = None) -> "ZenohBus":
+    def open(cls, netconfig: NetConfig | None = None, *, direct_callbacks: bool = True) -> "ZenohBus":
+        """``direct_callbacks``: run subscriber callbacks on Zenoh's receive thread (low
+        latency, for the nodes) or let Zenoh queue them to a Python thread (throughput,
+        for the recorder)."""
         netconfig = netconfig or NetConfig()
         import zenoh
 
@@ -73,7 +81,7 @@ class ZenohBus(Bus):
         log.info("zenoh session %s open (%s)", session.info.zid(), netconfig.describe())
         from common.realtime import tune_interpreter
         tune_interpreter()
-        return cls(session, netconfig.robot)
+        return cls(session, netconfig.robot, direct_callbacks=direct_callbacks)
 
     # -- Bus ------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -119,7 +127,7 @@ class ZenohBus(Bus):
                 self.callback_errors += 1
                 log.exception("subscriber callback on %s failed", key)
 
-        handler = self._z.handlers.Callback(callback, indirect=False) if DIRECT_CALLBACKS else callback
+        handler = self._z.handlers.Callback(callback, indirect=False) if self.direct_callbacks else callback
         with self._lock:
             self._check_open()
             self._subscribers.append(self.session.declare_subscriber(key, handler))
@@ -175,6 +183,6 @@ class ZenohBus(Bus):
             raise BusError("the Zenoh bus is closed")
 
 
-def open_bus(netconfig: NetConfig | None = None) -> ZenohBus:
+def open_bus(netconfig: NetConfig | None = None, *, direct_callbacks: bool = True) -> ZenohBus:
     """Open a Zenoh session per ``netconfig`` (default: loopback rendezvous) and wrap it."""
-    return ZenohBus.open(netconfig)
+    return ZenohBus.open(netconfig, direct_callbacks=direct_callbacks)

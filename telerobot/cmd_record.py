@@ -63,7 +63,7 @@ def run(args) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with open_bus(net) as bus:
+        with open_bus(net, direct_callbacks=False) as bus:  # throughput over latency
             meta = {"scenario": args.scenario, "robot": net.robot, "network": net.describe(),
                     "runtime": "distributed",
                     "recorder": {"topics": args.topics, "duration_s": args.duration, "pid": os.getpid()}}

@@ -204,6 +204,19 @@ def test_callbacks_are_direct_no_python_thread_in_between():
         assert isinstance(th, threading._DummyThread)
 
 
+def test_indirect_callbacks_run_on_a_python_thread():
+    # the recorder's bus: Zenoh queues samples to a Python thread it started
+    import threading
+    port = free_port()
+    with open_bus(server_conf(port), direct_callbacks=False) as a, open_bus(client_conf(port)) as b:
+        where = []
+        a.tap(lambda t, d, r: where.append(threading.current_thread()), "**")
+        assert b.wait_for_subscribers("master/command")
+        b.publisher("master/command").publish(MasterCommand())
+        wait_until(lambda: len(where) == 1, what="the remote command")
+        assert not isinstance(where[0], threading._DummyThread) and where[0] is not threading.current_thread()
+
+
 def test_closed_bus_refuses_and_close_is_idempotent():
     port = free_port()
     bus = open_bus(server_conf(port))

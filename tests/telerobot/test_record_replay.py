@@ -340,8 +340,11 @@ def test_replayer_topics_window_rate_loop_pause(tmp_path):
     st = Replayer(rec, bus, ReplayConfig(rate=4.0, topics="master/*", start_s=0.1, end_s=0.3)).run()
     want = [i for i in range(1, 201) if i % 4 == 0 and 0.1 <= (i - 1) * 0.002 <= 0.3]
     assert [s for _, s, _ in bus.sent] == want and st.total == len(want)
-    span = (bus.sent[-1][2] - bus.sent[0][2]) / 1e9
-    assert span == pytest.approx((want[-1] - want[0]) * 0.002 / 4, abs=0.02)
+    # rate 4: recorded 8 ms apart, sent 2 ms apart. The median gap, not the span: this
+    # machine's scheduler stalls a whole process for 3-90 ms now and then (see
+    # `telerobot latency --probe`), which would move a 48 ms span by as much.
+    gaps_ms = np.diff([t for *_, t in bus.sent]) / 1e6
+    assert float(np.median(gaps_ms)) == pytest.approx(2.0, abs=0.5), gaps_ms
     # loop: two passes, stopped from another thread
     bus = _ListBus()
     rp = Replayer(rec, bus, ReplayConfig(rate=20.0, loop=True))
@@ -367,7 +370,8 @@ def test_replayer_topics_window_rate_loop_pause(tmp_path):
     th.join(10)
     assert [s for _, s, _ in bus.sent] == list(range(1, 201))
     gaps = np.diff([t for *_, t in bus.sent]) / 1e9
-    assert gaps.max() >= 0.3 and np.sort(gaps)[-2] < 0.05  # one long gap: the pause
+    # one long gap, the pause (scheduler stalls of this machine stay well below 0.25 s)
+    assert gaps.max() >= 0.3 and np.count_nonzero(gaps >= 0.25) == 1, np.sort(gaps)[-3:]
     with pytest.raises(ConfigError, match="matches none"):
         Replayer(rec, _ListBus(), ReplayConfig(topics="world/*"))
     with pytest.raises(ConfigError, match="--rate"):

@@ -203,6 +203,9 @@ class NetConfig:
             from common import security
             security.apply(conf, put, self.secure, self.role)
         for key, value in self.extra.items():
+            if key == "downsampling" and self.config_file and json.loads(conf.get_json("downsampling")):
+                log.info("zenoh: keeping the downsampling of %s, not the node's own", self.config_file)
+                continue
             put(key, value)
         log.info("zenoh: mode=%s listen=%s connect=%s multicast=%s config=%s",
                  mode, listen, connect, json.loads(conf.get_json("scouting/multicast/enabled")),

@@ -24,6 +24,10 @@ class Sub:
 
     topic: str  # relative topic, e.g. "master/command"
     mode: str = "latest"  # "latest" or "fifo" (see common.bus)
+    # [Hz] the node never needs this topic faster: over Zenoh the rest is dropped on
+    # arrival, in Zenoh's native layer, before it costs this process any Python. None: all.
+    # Only for "latest" subscriptions (a fifo reader would see gaps).
+    max_rate_hz: float | None = None
 
 
 class Inbox:

@@ -340,5 +340,5 @@ def serve(node: Node, netconfig=None, *, duration_s: float | None = None, heartb
     """Open a Zenoh bus per ``netconfig`` (a common.netconfig.NetConfig), run ``node`` on it, close it."""
     from common.zenoh_bus import open_bus
 
-    bus = open_bus(netconfig)
+    bus = open_bus(netconfig, subscriptions=node.subscriptions())
     return RealtimeHost(node, bus, duration_s=duration_s, heartbeat_hz=heartbeat_hz).run()

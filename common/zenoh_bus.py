@@ -27,6 +27,7 @@ with ``telerobot bench``'s record workload: 6.5k msg/s direct vs 12-15k indirect
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 
@@ -183,6 +184,33 @@ class ZenohBus(Bus):
             raise BusError("the Zenoh bus is closed")
 
 
-def open_bus(netconfig: NetConfig | None = None, *, direct_callbacks: bool = True) -> ZenohBus:
-    """Open a Zenoh session per ``netconfig`` (default: loopback rendezvous) and wrap it."""
+def with_ingress_limits(netconfig: NetConfig | None, rates_hz: dict[str, float]) -> NetConfig:
+    """``netconfig`` plus Zenoh ingress downsampling of each topic to at most its rate
+    [Hz]: a node that reads only the latest slave/state at 100 Hz need not run a Python
+    callback for every one of its 1000 per second (on a 2-core machine shared by every
+    process of a deployment that is ~10 % of a core per such subscriber). A downsampling
+    section in the user's --config file wins over these."""
+    from dataclasses import replace
+
+    netconfig = netconfig or NetConfig()
+    if not rates_hz:
+        return netconfig
+    for topic, hz in rates_hz.items():
+        if not (isinstance(hz, (int, float)) and math.isfinite(hz) and hz > 0):
+            raise ConfigError(f"ingress rate for {topic!r} must be a finite number > 0 Hz, got {hz!r}")
+    rules = [{"key_expr": f"{key_prefix(netconfig.robot)}{topic}", "freq": float(hz)}
+             for topic, hz in sorted(rates_hz.items())]
+    ds = [{"flows": ["ingress"], "messages": ["put"], "rules": rules}]
+    return replace(netconfig, extra={**netconfig.extra, "downsampling": ds})
+
+
+def open_bus(netconfig: NetConfig | None = None, *, direct_callbacks: bool = True, subscriptions=()) -> ZenohBus:
+    """Open a Zenoh session per ``netconfig`` (default: loopback rendezvous) and wrap it.
+    ``subscriptions``: a node's ``Sub`` list, whose ``max_rate_hz`` become ingress limits."""
+    rates = {s.topic: s.max_rate_hz for s in subscriptions if getattr(s, "max_rate_hz", None) is not None}
+    fifo = [s.topic for s in subscriptions if s.topic in rates and s.mode != "latest"]
+    if fifo:
+        raise ConfigError(f"max_rate_hz on a fifo subscription would hide messages from its reader: {fifo}")
+    if rates:
+        netconfig = with_ingress_limits(netconfig, rates)
     return ZenohBus.open(netconfig, direct_callbacks=direct_callbacks)

@@ -29,6 +29,7 @@ from master.mapping import WorkspaceMapping
 from master.workspace import Workspace
 
 log = logging.getLogger(__name__)
+STATE_RATE_HZ = 200.0  # [Hz] most slave/state per second the master takes in (twice its tick)
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,8 @@ class MasterNode(Node):
 
     # -- Node interface ---------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
-        return [Sub("slave/state", "latest")]
+        # the latest state at each 100 Hz tick, not all 1000 per second (see Sub.max_rate_hz)
+        return [Sub("slave/state", "latest", max_rate_hz=STATE_RATE_HZ)]
 
     def publications(self) -> list[str]:
         return ["master/command"]

@@ -29,6 +29,7 @@ from perception.kinect import KinectConfig, SyntheticKinect
 from perception.pipeline import ARMS, FramePipeline, PipelineConfig
 
 log = logging.getLogger(__name__)
+STATE_RATE_HZ = 200.0  # [Hz] most slave/state per second taken in: q at most ~5 ms old
 
 #: marker sphere centres for the start-up calibration [m], robot frame: spread over the
 #: workspace in front of the arm (between it and the default Kinect pose), all in view
@@ -118,7 +119,8 @@ class PerceptionNode(Node):
 
     # -- node interface -------------------------------------------------------------
     def subscriptions(self) -> list[Sub]:
-        return [Sub("world/state", "latest"), Sub("slave/state", "latest")]
+        # q for self-identification: the latest within 5 ms is as good as all 1000/s
+        return [Sub("world/state", "latest"), Sub("slave/state", "latest", max_rate_hz=STATE_RATE_HZ)]
 
     def publications(self) -> list[str]:
         pubs = ["perception/collision"]

@@ -140,7 +140,7 @@ def run(args) -> int:
         from master.keyboard import JogDevice
         device = JogDevice(step_mm=cfg.step_mm)
     node = MasterNode(cfg, device=device)
-    bus = open_bus(net)
+    bus = open_bus(net, subscriptions=node.subscriptions())
     host = RealtimeHost(node, bus, duration_s=args.run_for)
     if device is None:
         print(f"telerobot master: {cfg.input} input at {cfg.rate_hz:g} Hz ({net.describe()}); Ctrl-C to stop",

@@ -79,7 +79,7 @@ def serve_node(node, args, scenario, *, name: str) -> int:
     robot = str(scenario.tree.get("robot", "baxter"))
     if net.robot == "baxter" and robot != "baxter":  # --robot not given: the scenario's robot
         net = dataclasses.replace(net, robot=robot)
-    bus = delay.wrap(open_bus(net), links, seed=scenario.seed)
+    bus = delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=scenario.seed)
     host = RealtimeHost(node, bus, duration_s=args.duration, heartbeat_hz=args.heartbeat_hz)
     print(f"telerobot {name}: scenario {scenario.name} at {node.rate_hz:g} Hz ({net.describe()})"
           + (f", delay {', '.join(f'{t}={s.ms:g}ms' for t, s in links.items())}" if links else "")

@@ -315,3 +315,44 @@ def test_router_command_routes_between_clients():
         if router.poll() is None:
             router.kill()
             router.wait()
+
+
+def test_ingress_limit_drops_a_fast_topic_on_arrival_and_keeps_the_others():
+    from common.zenoh_bus import with_ingress_limits
+    port = free_port()
+    limited = with_ingress_limits(client_conf(port), {"slave/state": 50.0})
+    with open_bus(server_conf(port)) as a, open_bus(limited) as b:
+        got = {"slave/state": 0, "master/command": 0}
+        b.tap(lambda t, d, r: got.__setitem__(t, got[t] + 1), "**")
+        assert a.wait_for_subscribers("slave/state") and a.wait_for_subscribers("master/command")
+        n = 400
+        t0 = time.monotonic()
+        for _ in range(n):  # ~2 kHz
+            a.publisher("slave/state").publish(SlaveState())
+            a.publisher("master/command").publish(MasterCommand())
+            time.sleep(0.0005)
+        elapsed = time.monotonic() - t0
+        wait_until(lambda: got["master/command"] == n, what="every command")
+        time.sleep(0.2)
+    # at most one state per 20 ms got through (plus the first), every command did
+    assert 1 <= got["slave/state"] <= elapsed * 50.0 + 2, (got, elapsed)
+    assert got["slave/state"] < n / 4
+
+
+def test_ingress_limits_reject_bad_rates_and_leave_no_limit_alone():
+    from common.zenoh_bus import with_ingress_limits
+    conf = client_conf(free_port())
+    assert with_ingress_limits(conf, {}) is conf
+    for bad in (0.0, -1.0, float("nan"), "fast"):
+        with pytest.raises(ConfigError, match="slave/state"):
+            with_ingress_limits(conf, {"slave/state": bad})
+
+
+def test_node_subscriptions_become_ingress_limits_only_for_latest():
+    from common.node import Sub
+    port = free_port()
+    with open_bus(server_conf(port), subscriptions=[Sub("slave/state", "latest", max_rate_hz=100.0),
+                                                    Sub("master/command", "latest")]) as bus:
+        assert isinstance(bus, ZenohBus)
+    with pytest.raises(ConfigError, match="fifo"):
+        open_bus(server_conf(free_port()), subscriptions=[Sub("slave/event", "fifo", max_rate_hz=10.0)])

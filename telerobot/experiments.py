@@ -34,6 +34,7 @@ log = logging.getLogger(__name__)
 LOWER, HIGHER, TRUE = "lower", "higher", "true"  # which value of a measure is better
 RATIO_TARGET_A = 0.3  # last-cycle RMS with / without neural learning, target <= this
 RESTORE_TARGET_S = 5.0  # [s] restoration within this after the obstacle left
+EE_DEVIATION_TARGET_M = 0.01  # [m] issue #4: the end effector held to 1 cm while avoiding
 
 
 # ================================================================= what the suite runs
@@ -124,7 +125,10 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         (Measure("restore_time_s", "restore time after the obstacle left [s]", LOWER,
                  f"finite, ≤ {RESTORE_TARGET_S:g}"),
          Measure("posture_deviation_final_rad", "final posture deviation max|q − q_p| [rad]", LOWER),
-         Measure("ee_deviation_max_m", "EE deviation while the obstacle is near [m]", LOWER),
+         # a bound, not a gain of restoration: moving back to the posture costs a little
+         # EE motion that the run without restoration does not make
+         Measure("ee_deviation_max_m", "EE deviation while the obstacle is near [m]", LOWER,
+                 f"≤ {EE_DEVIATION_TARGET_M:g}"),
          Measure("contacts", "contacts [sim steps]", LOWER, "0")),
         "With the end effector held, the elbow moves away from the approaching obstacle with 'nearly no "
         "change of the end-effector's position'; 'when the obstacle moves away, the manipulator "
@@ -298,6 +302,8 @@ def _target_met(key: str, v: Any) -> bool | None:
         return x <= RATIO_TARGET_A
     if key == "restore_time_s":
         return math.isfinite(x) and x <= RESTORE_TARGET_S
+    if key == "ee_deviation_max_m":
+        return x <= EE_DEVIATION_TARGET_M
     if key in ("envelope_violations", "contacts"):
         return x == 0
     if key == "envelope_ratio_max":

@@ -15,7 +15,9 @@ matters for the arm-obstacle distance d:
    prior is the mean visible half-size, shrunk until the box fits the silhouette (an
    oblique box that is thick would show a side face). When no primitive is accepted and
    the silhouette is whole, the visible points are reflected through the rim centre
-   (compact obstacles are centrally symmetric).
+   (compact obstacles are centrally symmetric); reflected points the camera sees past
+   are dropped, and the rest count as measured (noisy) points, not exact model samples:
+   as exact samples their raw minimum put d 3.5-10 cm low at 2.3-2.7 m range.
 2. *Occlusion by a nearer body* (typically the arm itself, obstacle behind it): the
    part of the obstacle nearest the arm may lie behind the occluder. A fitted sphere or
    capsule continues there by itself; a box only as far as its faces are seen. How far
@@ -59,6 +61,8 @@ class CompletionConfig:
     free_tol: float = 0.02  # [m] (at least; 4 sigma when larger) camera sees past a model point
     free_fraction: float = 0.03  # model samples allowed to violate the observed free space
     continuation: float = 0.05  # [m] reach of an unmodelled obstacle behind the robot that cuts it (0: off)
+    rim_free_sigmas: float = 4.0  # rim points the camera sees past by this x noise (at least rim_free_min) are dropped (0: off)
+    rim_free_min: float = 0.02  # [m]
 
 
 @nb.njit(cache=True)
@@ -431,20 +435,17 @@ class GridProjector:
 
 
 @nb.njit(cache=True)
-def free_space_violation(ii, jj, zs, zc, valid, tol):
-    """Fraction of in-image model samples (grid pixel ii, jj, optical depth zs [m]) the
-    camera sees past: at the pixel and at all its 8 neighbours the measured depth is
-    missing (nothing hit) or farther than zs + tol. The neighbourhood absorbs the
-    one-pixel uncertainty of a silhouette edge."""
+def free_space_mask(ii, jj, zs, zc, valid, tol):
+    """Per model sample (grid pixel ii, jj, optical depth zs [m]): True where the camera
+    sees past it - at the pixel and at all its 8 neighbours the measured depth is
+    missing or farther than zs + tol. Out-of-image samples (ii < 0) are never flagged."""
     gh, gw = zc.shape
-    n_in = 0
-    bad = 0
+    bad = np.zeros(ii.shape[0], np.bool_)
     for k in range(ii.shape[0]):
         i = ii[k]
         j = jj[k]
         if i < 0:
             continue
-        n_in += 1
         seen_past = True
         for di in range(-1, 2):
             for dj in range(-1, 2):
@@ -454,9 +455,23 @@ def free_space_violation(ii, jj, zs, zc, valid, tol):
                     continue
                 if valid[a, b] and zc[a, b] <= zs[k] + tol:
                     seen_past = False
-        if seen_past:
-            bad += 1
-    return bad / n_in if n_in > 0 else 0.0
+        bad[k] = seen_past
+    return bad
+
+
+@nb.njit(cache=True)
+def free_space_violation(ii, jj, zs, zc, valid, tol):
+    """Fraction of in-image model samples (grid pixel ii, jj, optical depth zs [m]) the
+    camera sees past: at the pixel and at all its 8 neighbours the measured depth is
+    missing (nothing hit) or farther than zs + tol. The neighbourhood absorbs the
+    one-pixel uncertainty of a silhouette edge."""
+    n_in = 0
+    for k in range(ii.shape[0]):
+        if ii[k] >= 0:
+            n_in += 1
+    if n_in == 0:
+        return 0.0
+    return free_space_mask(ii, jj, zs, zc, valid, tol).sum() / n_in
 
 
 class ObstacleCompleter:
@@ -477,7 +492,8 @@ class ObstacleCompleter:
         """Obstacle points, their radii [m] and whether each is a (noise-free) model
         sample ((M, 3), (M,), (M,) bool): the visible points (radius 0), per completed
         component its model (capsule/sphere: axis samples with the radius; box: surface
-        samples; rim: the reflected points). ``zc`` is the camera depth grid [m],
+        samples; rim: the reflected points, which carry the measurement noise and so are
+        not exact, less those the camera sees past). ``zc`` is the camera depth grid [m],
         ``cam_origin`` the Kinect position (robot frame). Without a projector the
         free-space check is skipped."""
         cfg = self.config
@@ -489,7 +505,7 @@ class ObstacleCompleter:
             for c in range(n):
                 model = self._complete_one(comp, c, pts, valid, zc, cam_origin)
                 if model is not None:
-                    pieces.append((model[0], model[1], True))
+                    pieces.append((model[0], model[1], model[2]))
                 if model is None and cfg.continuation > 0.0:
                     F = occluded_continuation(comp, c, point_labels, pts, zc, valid, cam_origin,
                                               cfg.occluder_step, cfg.continuation)
@@ -562,7 +578,7 @@ class ObstacleCompleter:
             if not self._free_ok(check, zc, valid, sig):
                 continue
             self.last_kinds.append(kind)
-            return X, rad
+            return X, rad, True
         if not whole:
             self.last_kinds.append("occluded")
             return None
@@ -572,4 +588,11 @@ class ObstacleCompleter:
             return None
         self.last_kinds.append("rim")
         M = 2.0 * centre - P
-        return M, np.zeros(M.shape[0])
+        if self.projector is not None and cfg.rim_free_sigmas > 0.0:
+            # reflected points the camera sees past are not part of the obstacle (a
+            # rim centre off the true centre puts them outside the silhouette)
+            i, j, z = self.projector(M)
+            M = M[~free_space_mask(i, j, z, zc, valid, max(cfg.rim_free_min,
+                                                           cfg.rim_free_sigmas * sig))]
+        # the reflected points carry the measurement noise: not exact model samples
+        return M, np.zeros(M.shape[0]), False

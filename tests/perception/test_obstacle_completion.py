@@ -125,3 +125,44 @@ def test_obstacle_between_camera_and_arm_is_completed(shape, size, quat):
         res[on] = r.arms["right"].d
     assert res[False] - d_true > 0.03
     assert abs(res[True] - d_true) <= 0.02, (res, d_true, pl.completer.last_kinds)
+
+
+def test_rim_model_is_measured_and_stays_inside_what_is_seen():
+    """A cone-like obstacle (apex towards the camera at the origin, looking along +z)
+    with a triangular silhouette in front of a wall at 3 m: no primitive fits, the
+    silhouette is whole, so the visible points are reflected through the rim centre.
+    The reflection of a triangle is an inverted triangle, partly where the camera sees
+    the wall: those reflected points (a quarter of them, asserted > 10% so the case is
+    a real test) are dropped with the default ``rim_free_sigmas``. The reflected points
+    carry the measurement noise, so none is marked as an exact model sample (the
+    collision-point finder then de-biases them like measured points instead of taking
+    their raw minimum)."""
+    from dataclasses import replace
+
+    from perception.kinect import Intrinsics, pixel_rays
+    from perception.obstacle_completion import (CompletionConfig, ObstacleCompleter,
+                                                free_space_mask)
+    gh = gw = 60
+    intr = Intrinsics(gw, gh, 200.0, 200.0, gw / 2, gh / 2)
+    ii, jj = np.mgrid[0:gh, 0:gw]
+    tri = (ii >= 15) & (ii <= 45) & (np.abs(jj - 30) <= (ii - 15) / 2)
+    rho = 0.01 * np.hypot(ii - ii[tri].mean(), jj - jj[tri].mean())  # [m] at ~2 m
+    rng = np.random.default_rng(0)
+    z = np.where(tri, 1.95 + 0.6 * rho + rng.normal(0.0, 0.002, (gh, gw)), 3.0)
+    labels = np.where(tri, 2, 0)
+    pts = pixel_rays(intr, 1) * z[:, :, None]
+    valid = np.ones((gh, gw), bool)
+    proj = GridProjector(np.eye(4), intr, 1)
+    n_vis = int(tri.sum())
+    seen_past = {}
+    for sigmas in (CompletionConfig().rim_free_sigmas, 0.0):
+        oc = ObstacleCompleter(replace(CompletionConfig(), rim_free_sigmas=sigmas),
+                               noise_sigma=lambda d: 0.001, projector=proj)
+        X, rad, exact = oc.complete(labels, pts, valid, z, np.zeros(3))
+        assert oc.last_kinds == ["rim"]
+        M = X[n_vis:]
+        assert M.shape[0] > 0.5 * n_vis and not exact.any() and not rad.any()
+        i, j, zs = proj(M)
+        seen_past[sigmas] = free_space_mask(i, j, zs, z, valid, 0.02).mean()
+    assert seen_past[0.0] > 0.10
+    assert seen_past[CompletionConfig().rim_free_sigmas] == 0.0

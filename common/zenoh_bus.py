@@ -186,10 +186,9 @@ class ZenohBus(Bus):
 
 def with_ingress_limits(netconfig: NetConfig | None, rates_hz: dict[str, float]) -> NetConfig:
     """``netconfig`` plus Zenoh ingress downsampling of each topic to at most its rate
-    [Hz]: a node that reads only the latest slave/state at 100 Hz need not run a Python
-    callback for every one of its 1000 per second (on a 2-core machine shared by every
-    process of a deployment that is ~10 % of a core per such subscriber). A downsampling
-    section in the user's --config file wins over these."""
+    [Hz]: a node that reads only the latest slave/state at 100 Hz need not take the GIL
+    for a Python callback on every one of its 1000 per second (Zenoh drops the rest in
+    its native layer). A downsampling section in the user's --config file wins."""
     from dataclasses import replace
 
     netconfig = netconfig or NetConfig()

@@ -140,6 +140,34 @@ def boundary(comp, c, zc, valid, occ_step):
 
 
 @nb.njit(cache=True)
+def _push_continuations(i, j, si, sj, labels, pts, zc, valid, origin, occ_step, r2, seed, stack, top):
+    """Push the 8-neighbours of (i, j) that continue the obstacle of boundary pixel
+    (si, sj): robot pixels (labels == 1) nearer the camera than it by occ_step whose ray,
+    taken to its optical depth, lies within sqrt(r2) of it. Returns the new stack top."""
+    gh, gw = labels.shape
+    zs = zc[si, sj]
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            a = i + di
+            b = j + dj
+            if a < 0 or b < 0 or a >= gh or b >= gw or seed[a, b] >= 0:
+                continue
+            if labels[a, b] != 1 or not valid[a, b] or zc[a, b] >= zs - occ_step:
+                continue
+            g = zs / zc[a, b]
+            y0 = origin[0] + (pts[a, b, 0] - origin[0]) * g - pts[si, sj, 0]
+            y1 = origin[1] + (pts[a, b, 1] - origin[1]) * g - pts[si, sj, 1]
+            y2 = origin[2] + (pts[a, b, 2] - origin[2]) * g - pts[si, sj, 2]
+            if y0 * y0 + y1 * y1 + y2 * y2 > r2:
+                continue
+            seed[a, b] = si * gw + sj
+            stack[top, 0] = a
+            stack[top, 1] = b
+            top += 1
+    return top
+
+
+@nb.njit(cache=True)
 def occluded_continuation(comp, c, labels, pts, zc, valid, origin, occ_step, reach):
     """Where obstacle component c may continue behind the robot: robot pixels (labels
     == 1) reached from c's boundary through robot pixels that are nearer the camera than
@@ -154,25 +182,9 @@ def occluded_continuation(comp, c, labels, pts, zc, valid, origin, occ_step, rea
     r2 = reach * reach
     for i in range(gh):
         for j in range(gw):
-            if comp[i, j] != c:
-                continue
-            for di in range(-1, 2):
-                for dj in range(-1, 2):
-                    a = i + di
-                    b = j + dj
-                    if a < 0 or b < 0 or a >= gh or b >= gw or seed[a, b] >= 0:
-                        continue
-                    if labels[a, b] == 1 and valid[a, b] and zc[a, b] < zc[i, j] - occ_step:
-                        g = zc[i, j] / zc[a, b]
-                        y0 = origin[0] + (pts[a, b, 0] - origin[0]) * g - pts[i, j, 0]
-                        y1 = origin[1] + (pts[a, b, 1] - origin[1]) * g - pts[i, j, 1]
-                        y2 = origin[2] + (pts[a, b, 2] - origin[2]) * g - pts[i, j, 2]
-                        if y0 * y0 + y1 * y1 + y2 * y2 > r2:
-                            continue
-                        seed[a, b] = i * gw + j
-                        stack[top, 0] = a
-                        stack[top, 1] = b
-                        top += 1
+            if comp[i, j] == c:
+                top = _push_continuations(i, j, i, j, labels, pts, zc, valid, origin, occ_step, r2,
+                                          seed, stack, top)
     while top > 0:
         top -= 1
         i = stack[top, 0]
@@ -180,33 +192,13 @@ def occluded_continuation(comp, c, labels, pts, zc, valid, origin, occ_step, rea
         s = seed[i, j]
         si = s // gw
         sj = s % gw
-        zs = zc[si, sj]
-        f = zs / zc[i, j]
-        x0 = origin[0] + (pts[i, j, 0] - origin[0]) * f
-        x1 = origin[1] + (pts[i, j, 1] - origin[1]) * f
-        x2 = origin[2] + (pts[i, j, 2] - origin[2]) * f
-        out[n, 0] = x0
-        out[n, 1] = x1
-        out[n, 2] = x2
+        f = zc[si, sj] / zc[i, j]
+        out[n, 0] = origin[0] + (pts[i, j, 0] - origin[0]) * f
+        out[n, 1] = origin[1] + (pts[i, j, 1] - origin[1]) * f
+        out[n, 2] = origin[2] + (pts[i, j, 2] - origin[2]) * f
         n += 1
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                a = i + di
-                b = j + dj
-                if a < 0 or b < 0 or a >= gh or b >= gw or seed[a, b] >= 0:
-                    continue
-                if labels[a, b] != 1 or not valid[a, b] or zc[a, b] >= zs - occ_step:
-                    continue
-                g = zs / zc[a, b]
-                y0 = origin[0] + (pts[a, b, 0] - origin[0]) * g - pts[si, sj, 0]
-                y1 = origin[1] + (pts[a, b, 1] - origin[1]) * g - pts[si, sj, 1]
-                y2 = origin[2] + (pts[a, b, 2] - origin[2]) * g - pts[si, sj, 2]
-                if y0 * y0 + y1 * y1 + y2 * y2 > r2:
-                    continue
-                seed[a, b] = s
-                stack[top, 0] = a
-                stack[top, 1] = b
-                top += 1
+        top = _push_continuations(i, j, si, sj, labels, pts, zc, valid, origin, occ_step, r2,
+                                  seed, stack, top)
     return out[:n].copy()
 
 

@@ -66,6 +66,18 @@ class Experiment:
     figures: tuple[str, ...] = ()  # figures to embed (file names in the run folders)
 
 
+# shared by the experiments that compare the same method on different set-ups
+TRANSFORM_MEASURES = (
+    Measure("overshoot_rad", "overshoot (swing of e_i past zero) [rad]", LOWER),
+    Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
+    Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
+    Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1"))
+AVOIDANCE_MEASURES = (
+    Measure("contacts", "contacts [sim steps]", LOWER, "0"),
+    Measure("min_distance_m", "min arm–obstacle distance [m]", HIGHER, "> 0"),
+    Measure("waypoints_reached", "A and B reached", TRUE, "yes"))
+
+
 EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment(
         "A", "A", "Neural learning (paper V-A, Figs. 10–15)", "neural_learning", "controller.neural",
@@ -82,10 +94,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment(
         "B", "B", "Tracking performance (paper V-B, Fig. 16)", "tracking", "controller.error_transform",
         "error transformation", "transform",
-        (Measure("overshoot_rad", "overshoot (swing of e_i past zero) [rad]", LOWER),
-         Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
-         Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
-         Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1")),
+        TRANSFORM_MEASURES,
         "On the line P1 → P2, without the error transformation the overshoot is 'much larger' and the "
         "settling time 'much longer'; with it the joint error 'never exceeds the performance requirement' "
         "ρ(t) (δ = 1, ρ0 = 0.15, ρ∞ = 0.02, p = 1.5) during the transient (Fig. 16 b, d).",
@@ -93,19 +102,14 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment(
         "B-payload", "B", "Tracking with an unknown 1.3 kg payload and no neural learning",
         "tracking", "controller.error_transform", "error transformation", "transform",
-        (Measure("overshoot_rad", "overshoot (swing of e_i past zero) [rad]", LOWER),
-         Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
-         Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
-         Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1")),
+        TRANSFORM_MEASURES,
         "Not in the paper: B with the networks off and a payload the controller does not know, so the "
         "plain loop has a steady error; the transformation alone must keep e inside ρ(t) (Lemma 2).",
         quick_s=4.0, overrides=("sim.payload_kg=1.3", "controller.neural=false"), figures=("envelope.png",)),
     Experiment(
         "C", "C", "Collision avoidance, Kinect perception (paper V-C, Figs. 17–19)", "collision_avoidance",
         "controller.avoidance", "collision avoidance", "avoidance",
-        (Measure("contacts", "contacts [sim steps]", LOWER, "0"),
-         Measure("min_distance_m", "min arm–obstacle distance [m]", HIGHER, "> 0"),
-         Measure("waypoints_reached", "A and B reached", TRUE, "yes")),
+        AVOIDANCE_MEASURES,
         "Moving an object between A and B, without avoidance the elbow 'collides with the obstacle and "
         "consequently cannot fulfil the task'; with avoidance the arm 'can adjust its posture to avoid the "
         "obstacle and [is] able to complete the task'.",
@@ -113,9 +117,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment(
         "C-truth", "C", "Collision avoidance, true obstacle geometry (perception.source = truth)",
         "collision_avoidance", "controller.avoidance", "collision avoidance", "avoidance",
-        (Measure("contacts", "contacts [sim steps]", LOWER, "0"),
-         Measure("min_distance_m", "min arm–obstacle distance [m]", HIGHER, "> 0"),
-         Measure("waypoints_reached", "A and B reached", TRUE, "yes")),
+        AVOIDANCE_MEASURES,
         "Same as C with the collision points taken from the simulator instead of the synthetic Kinect, "
         "separating the controller from the perception pipeline.",
         quick_s=9.0, overrides=("perception.source=truth",), figures=("distance_alpha.png",)),

@@ -26,11 +26,10 @@ callback threads, so :func:`tune_interpreter` (called by :class:`RealtimeHost` a
 """
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
-import signal
 import sys
-import threading
 import time
 from collections import Counter
 
@@ -39,6 +38,7 @@ import numpy as np
 from common.bus import Bus
 from common.host import NodeHost
 from common.node import Node
+from common.stopflag import StopFlag, signals_handled
 
 log = logging.getLogger(__name__)
 
@@ -149,8 +149,7 @@ class RealtimeHost:
         self.close_bus = close_bus
         self.handle_signals = handle_signals
         self.host: NodeHost | None = None
-        self._stop = threading.Event()
-        self.stop_reason: str | None = None
+        self._stop = StopFlag()  # a signal handler sets it without a lock (common.stopflag)
         self._reported: Counter[str] = Counter()  # rejections already announced, per "topic: reason"
         self.skipped = 0
         self.overruns = 0
@@ -166,17 +165,18 @@ class RealtimeHost:
         self.gc = GcPauses()
 
     # -- control ----------------------------------------------------------------------
-    def request_stop(self, reason: str = "requested") -> None:
-        """Ask the loop to finish after the current tick (any thread)."""
-        if self.stop_reason is None:
-            self.stop_reason = reason
-        self._stop.set()
+    @property
+    def stop_reason(self) -> str | None:
+        return self._stop.reason
 
-    def _on_signal(self, signum, _frame) -> None:
+    def request_stop(self, reason: str = "requested") -> None:
+        """Ask the loop to finish after the current tick (any thread, not a signal handler)."""
+        self._stop.set(reason)
+
+    def _on_signal(self, signum, frame) -> None:
         if self._stop.is_set():
             raise KeyboardInterrupt  # a second Ctrl-C means "now"
-        log.info("%s: %s received, stopping", self.node.name, signal.Signals(signum).name)
-        self.request_stop(signal.Signals(signum).name)
+        self._stop.set_from_signal(signum, frame)  # no logging here: it takes locks
 
     @property
     def ticks(self) -> int:
@@ -212,11 +212,17 @@ class RealtimeHost:
 
     # -- loop -------------------------------------------------------------------------
     def run(self) -> dict:
+        try:
+            with signals_handled(self._on_signal) if self.handle_signals else contextlib.nullcontext():
+                self._run_node()
+        finally:  # the old handlers are back: a Ctrl-C while the session closes interrupts it
+            if self.close_bus:
+                self._try(self.bus.close)
+            log.info("%s: stopped (%s) after %d ticks", self.node.name, self.stop_reason, self.ticks)
+        return self.metrics()
+
+    def _run_node(self) -> None:
         node, bus = self.node, self.bus
-        old_handlers = {}
-        if self.handle_signals and threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                old_handlers[sig] = signal.signal(sig, self._on_signal)
         started = False
         try:
             self.host = NodeHost(node, bus, heartbeat_hz=self.heartbeat_hz)
@@ -229,7 +235,7 @@ class RealtimeHost:
                 self._loop()
         except BaseException as exc:
             if self.stop_reason is None:
-                self.stop_reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else "error"
+                self._stop.set("interrupted" if isinstance(exc, KeyboardInterrupt) else "error")
             if started and not isinstance(exc, KeyboardInterrupt):
                 log.exception("%s: stopped by an error", node.name)
                 self._try(lambda e=exc: self.host.publish([node.event("error", type(e).__name__, str(e)[:4096])]))
@@ -241,12 +247,6 @@ class RealtimeHost:
                     [*node.stop(bus.now_ns()),
                      node.event("stop", self.stop_reason or "", f"{self.ticks} ticks")]))
             self._fold_windows()
-            for sig, h in old_handlers.items():
-                signal.signal(sig, h)
-            if self.close_bus:
-                self._try(bus.close)
-            log.info("%s: stopped (%s) after %d ticks", node.name, self.stop_reason, self.ticks)
-        return self.metrics()
 
     def _try(self, fn) -> None:
         try:

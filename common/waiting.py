@@ -1,6 +1,7 @@
 """Waiting on conditions, not sleeps (tests, the launcher): and a free loopback port."""
 from __future__ import annotations
 
+import signal
 import socket
 import time
 from typing import Callable, Iterable
@@ -26,3 +27,20 @@ def wait_until(pred: Callable[[], object], timeout_s: float = 30.0, what: str = 
         if time.monotonic() > deadline:
             raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(interval_s)
+
+
+def stop_process(proc, sig: int = signal.SIGTERM, timeout_s: float = 30.0, log_path=None) -> int:
+    """Send ``sig`` to ``proc`` (a telerobot command) and wait for its exit status. If it is
+    still running after ``timeout_s`` [s], ask it for every thread's stack (SIGUSR1: the CLI's
+    faulthandler), kill it and raise TimeoutError with the tail of ``log_path``."""
+    proc.send_signal(sig)
+    try:
+        return proc.wait(timeout=timeout_s)
+    except Exception:  # subprocess.TimeoutExpired
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(1.0)
+        proc.kill()
+        proc.wait(timeout=10)
+        tail = open(log_path, errors="replace").read()[-6000:] if log_path else ""
+        raise TimeoutError(f"{proc.args} still running {timeout_s} s after {signal.Signals(sig).name}; "
+                           f"its stacks and log:\n{tail}") from None

@@ -7,8 +7,10 @@ naming the valid choices (argparse's convention, kept for our own checks too).
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
 import logging
+import signal
 import sys
 
 from common.errors import ConfigError, TelerobotError
@@ -57,6 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # a process that hangs can be asked where: `kill -USR1 PID` prints every thread's stack
+    # to stderr (and a crash in C code prints them too) without stopping it
+    faulthandler.enable()
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:  # unknown scenario, --set key or bad value: a usage error

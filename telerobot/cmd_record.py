@@ -8,12 +8,11 @@ from __future__ import annotations
 import logging
 import json
 import os
-import signal
 import sys
-import threading
 import time
 
 from common.errors import ConfigError
+from common.stopflag import StopFlag, signals_handled
 
 log = logging.getLogger(__name__)
 
@@ -56,13 +55,8 @@ def run(args) -> int:
     _check(args)
     out = args.out or os.path.join(DEFAULT_OUT_DIR, time.strftime("record-%Y%m%d-%H%M%S.mcap"))
     net = NetConfig.from_args(args)
-    stop = threading.Event()
-
-    def on_signal(signum, _frame) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    stop = StopFlag()
+    with signals_handled(stop.set_from_signal):
         with open_bus(net, direct_callbacks=False) as bus:  # throughput over latency
             meta = {"scenario": args.scenario, "robot": net.robot, "network": net.describe(),
                     "runtime": "distributed",
@@ -85,9 +79,6 @@ def run(args) -> int:
                     stop.wait(0.5 if left is None else min(0.5, left))
             finally:
                 counts = rec.close()
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
     print(f"recorded {out}: {format_counts(counts)}", file=sys.stderr, flush=True)
     return 0
 

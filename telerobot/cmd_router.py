@@ -7,12 +7,11 @@ one of them and start every node with ``--mode client --connect tcp/<that-host>:
 from __future__ import annotations
 
 import logging
-import signal
 import sys
-import threading
 import time
 
 from common.errors import ConfigError
+from common.stopflag import StopFlag, signals_handled
 
 log = logging.getLogger(__name__)
 
@@ -41,9 +40,8 @@ def run(args) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
     net = NetConfig.from_args(args)
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    stop = StopFlag()
+    with signals_handled(stop.set_from_signal):
         try:
             session = zenoh.open(net.to_zenoh_config())
         except Exception as exc:
@@ -61,7 +59,4 @@ def run(args) -> int:
                     log.info("router: %d session(s) connected", len(list(session.info.transports())))
                     next_status = now + args.status_every
                 stop.wait(0.5 if deadline is None else max(0.0, min(0.5, deadline - now)))
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
     return 0

@@ -9,12 +9,11 @@ bad flags.
 from __future__ import annotations
 
 import os
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from common.errors import ConfigError
+from common.stopflag import StopFlag, signals_handled
 
 EXIT_NO_DISPLAY = 2
 
@@ -86,9 +85,8 @@ def run(args) -> int:
         except NoDisplayError as exc:
             print(f"telerobot view: {exc}", file=sys.stderr)
             return EXIT_NO_DISPLAY
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    stop = StopFlag()
+    with signals_handled(stop.set_from_signal):
         with open_bus(net) as bus:
             view = LiveView(bus, arm=args.arm)
             if args.headless:
@@ -103,9 +101,6 @@ def run(args) -> int:
                                    background=args.background, rate_hz=args.rate, duration_s=args.duration,
                                    screenshot=args.screenshot_after)
             counts = view.state.counts
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
     got = ", ".join(f"{t} {n}" for t, n in counts.items() if n) or "nothing"
     print(f"telerobot view: {stats.frames} frames in {stats.elapsed_s:.1f} s ({stats.fps:.1f} fps); "
           f"received (latest-wins) {got}", file=sys.stderr, flush=True)

@@ -172,21 +172,22 @@ class Replayer:
         self.progress = progress
         self.progress_every_ns = int(progress_every_s * 1e9)
         self._clock = clock
-        self._resume = threading.Event()
-        self._resume.set()
-        self._stop = threading.Event()
+        # plain flags, no Events: stop() runs in a signal handler, where Event.set() can
+        # deadlock on the lock the interrupted main thread holds (common.stopflag)
+        self._paused = False
+        self._stopped = False
         self.stats = ReplayStats()
 
     # -- control (any thread) ----------------------------------------------------------
     @property
     def paused(self) -> bool:
-        return not self._resume.is_set()
+        return self._paused
 
     def pause(self) -> None:
-        self._resume.clear()
+        self._paused = True
 
     def resume(self) -> None:
-        self._resume.set()
+        self._paused = False
 
     def toggle_pause(self) -> bool:
         """Pause or resume; returns True if now paused."""
@@ -197,8 +198,8 @@ class Replayer:
         return self.paused
 
     def stop(self) -> None:
-        self._stop.set()
-        self._resume.set()
+        """Finish within 0.1 s; safe to call from a signal handler."""
+        self._stopped = True
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> ReplayStats:
@@ -206,7 +207,7 @@ class Replayer:
         st = self.stats
         gc_was_enabled = gc.isenabled()
         try:
-            while not self._stop.is_set():
+            while not self._stopped:
                 gc.collect()  # between passes, not while messages are due
                 gc.disable()
                 try:
@@ -220,7 +221,7 @@ class Replayer:
         finally:
             if gc_was_enabled:
                 gc.enable()
-        st.stopped = self._stop.is_set()
+        st.stopped = self._stopped
         st.wall_s = (self._clock() - wall_start) / 1e9
         if self.progress is not None and not st.stopped:
             self.progress(self.span_s, self.span_s, st.total, False)
@@ -269,7 +270,7 @@ class Replayer:
     def _one_pass(self) -> None:
         rate, clock, st = self.config.rate, self._clock, self.stats
         spin_ns = int(self.config.spin_us * 1000)
-        stop, resume, send = self._stop, self._resume, self.bus.send_raw
+        send = self.bus.send_raw
         base: int | None = None  # wall time [ns] at which log time t0 is due
         next_progress = 0
         for topic, log_ns, _pub_ns, data in self._messages():
@@ -281,13 +282,13 @@ class Replayer:
                 base = clock() - int((log_ns - self.t0) / rate)  # the first message goes at once
             due = base + int((log_ns - self.t0) / rate)
             while True:
-                if stop.is_set():
+                if self._stopped:
                     return
-                if not resume.is_set():
+                if self._paused:
                     paused_at = clock()
-                    self._report(log_ns, True)
-                    while not resume.wait(0.25):
+                    while self._paused and not self._stopped:
                         self._report(log_ns, True)
+                        time.sleep(0.1)
                     base += clock() - paused_at
                     due = base + int((log_ns - self.t0) / rate)
                 now = clock()

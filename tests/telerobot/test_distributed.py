@@ -15,7 +15,6 @@ fired at the first tick past the deadline. The raw reaction time is printed.
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -28,7 +27,7 @@ from common.recorder import Recorder
 from common.recording import read_recording
 from common.zenoh_bus import open_bus
 from slave.config import SlaveConfig
-from common.waiting import free_port, wait_until
+from common.waiting import free_port, stop_process, wait_until
 
 PY = sys.executable
 TIMEOUT_S = SlaveConfig().command_timeout_s  # [s] = perception_timeout_s (the defaults the nodes run with)
@@ -97,8 +96,7 @@ class Watch:
 
 
 def stop(p: subprocess.Popen) -> None:
-    p.send_signal(signal.SIGTERM)
-    assert p.wait(timeout=30) == 0, open(p.logname).read()[-3000:]  # type: ignore[attr-defined]
+    assert stop_process(p, log_path=p.logname) == 0, open(p.logname).read()[-3000:]  # type: ignore[attr-defined]
 
 
 def hold_reaction(rec, input_topic: str, t_kill_log_ns: int) -> dict:

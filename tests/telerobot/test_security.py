@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import signal
 import stat
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from common.messages import ArmCollision, CollisionInfo, MasterCommand, SlaveSta
 from common.netconfig import NetConfig
 from common.security import ROLES, access_control, certificate_cn, make_certs, secure_settings, tls_endpoint
 from common.zenoh_bus import open_bus
-from common.waiting import free_port, wait_until
+from common.waiting import free_port, stop_process, wait_until
 
 PY = sys.executable
 FORGED_SEQ = 10**6
@@ -183,10 +182,8 @@ def test_secure_processes_forged_commands_never_reach_the_slave(certs, tmp_path)
         forger.publisher("perception/collision").publish(CollisionInfo(arms={"right": ArmCollision()}))
         seen = last_state().cmd_seq
         wait_until(lambda: last_state().cmd_seq > seen + 20, 30, "more legit commands", [slave, master])
-        master.send_signal(signal.SIGTERM)
-        assert master.wait(timeout=30) == 0
-        slave.send_signal(signal.SIGTERM)
-        assert slave.wait(timeout=30) == 0, open(logs[0]).read()[-2000:]
+        assert stop_process(master, log_path=logs[1]) == 0, open(logs[1]).read()[-2000:]
+        assert stop_process(slave, log_path=logs[0]) == 0, open(logs[0]).read()[-2000:]
         assert all(m.seq < FORGED_SEQ for m in commands.take())
     finally:
         for p in procs:

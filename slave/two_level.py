@@ -17,6 +17,7 @@ from common.messages import NO_OBSTACLE_DISTANCE_M, CollisionInfo, Learning, Mas
 from slave.collision_filter import CollisionFilter
 from slave.config import ControllerConfig
 from slave.dynamic_controller import DynamicController, DynamicParams, NonFiniteTorqueError
+from slave.fk_kernel import ArmFK
 from slave.kinematic_controller import KinematicController, KinematicParams
 
 log = logging.getLogger(__name__)
@@ -33,6 +34,7 @@ class TwoLevelController:
         dyn.setdefault("error_transform", cfg.error_transform)
         self.dynamic = DynamicController(from_dict(DynamicParams, dyn, "controller.dynamic"))
         self.kin = ArmKinematics("right")
+        self._fk = ArmFK(self.kin)  # x_e of the measured arm every tick: compiled, not Pinocchio
         self.kinematic = KinematicController(from_dict(KinematicParams, cfg.kinematic, "controller.kinematic"),
                                              self.kin, np.array(q0, float), avoidance=cfg.avoidance,
                                              restoration=cfg.restoration)
@@ -81,7 +83,7 @@ class TwoLevelController:
             self._started = True
         arm = self.collision_filter.step(self.dt, col.arms.get("right") if col is not None else None)
         self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, xdot_d, arm)
-        self.x_e = self.kin.ee_position_fk(q)
+        self.x_e = self._fk.ee_position(q)
         try:
             return self.dynamic.step(t, self.dt, q, dq, self.q_d, self.dq_d)
         except NonFiniteTorqueError:

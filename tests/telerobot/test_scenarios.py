@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import math
+import tempfile
 
 import pytest
 
@@ -15,12 +16,12 @@ from telerobot.results import finish_run
 from telerobot.runtime import InProcessRuntime
 
 D_C = 0.10  # [m] controller.kinematic.d_c default
+_OUT = tempfile.TemporaryDirectory(prefix="tr-scenarios-")  # removed at exit: ~10 MB of MCAP a run
 
 
 @functools.lru_cache(maxsize=None)
 def run(name: str, *overrides: str) -> dict:
-    import tempfile
-    out = tempfile.mkdtemp(prefix=f"tr-{name}-")
+    out = tempfile.mkdtemp(prefix=f"{name}-", dir=_OUT.name)
     sc = scenario.load(name, list(overrides))
     return finish_run(InProcessRuntime(sc).run(out), figures=False)
 

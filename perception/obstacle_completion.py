@@ -7,7 +7,9 @@ matters for the arm-obstacle distance d:
    facing the arm is the obstacle's own back, and the distance from the arm to the
    visible points overestimates d by up to the obstacle's thickness. Each obstacle
    component is fitted with solid primitives - a sphere, a capsule (sphere-swept
-   segment, Gauss-Newton) and a box (1-3 orthogonal faces by RANSAC) - and the best
+   segment, Gauss-Newton) and a box (1-3 orthogonal faces by RANSAC; hypotheses ranked
+   in a 1-sigma band, inliers in a 2-sigma band, the box bounded at the fitted face
+   planes and along a face normal by what the other faces span) - and the best
    model that (a) explains the points to within the sensor noise and (b) is consistent
    with the free space the camera sees (the model must not cover pixels where the
    camera sees *past* it) is used as the obstacle: its noise-free surface/axis samples
@@ -63,6 +65,9 @@ class CompletionConfig:
     continuation: float = 0.05  # [m] reach of an unmodelled obstacle behind the robot that cuts it (0: off)
     rim_free_sigmas: float = 4.0  # rim points the camera sees past by this x noise (at least rim_free_min) are dropped (0: off)
     rim_free_min: float = 0.02  # [m]
+    box_tol_sigmas: float = 2.0  # box face inlier band, x expected noise
+    box_select_sigmas: float = 1.0  # band ranking RANSAC face hypotheses, x expected noise (< box_tol_sigmas:
+    # two faces at a shallow edge fit one plane within the wide band)
 
 
 @nb.njit(cache=True)
@@ -245,9 +250,13 @@ def fit_swept_segment(P: np.ndarray, view_dir: np.ndarray, iters: int = 15):
     return x[:3], x[3:6], float(x[6]), float(np.sqrt(cost / len(P)))
 
 
-def _ransac_plane(P, rng, tol, n_hyp, normal_perp=None):
-    """Best plane (n, offset, inlier mask) by RANSAC; with ``normal_perp`` the normal is
-    constrained perpendicular to it (2-point hypotheses)."""
+def _ransac_plane(P, rng, tol, n_hyp, normal_perp=None, select_tol=None):
+    """Best plane (n, offset, inlier mask within ``tol``) by RANSAC; with ``normal_perp``
+    the normal is constrained perpendicular to it (2-point hypotheses). Hypotheses are
+    ranked, and the plane refined, on inliers within ``select_tol`` (default ``tol``):
+    a band narrower than the inlier band keeps two faces meeting at a shallow roof from
+    scoring as one plane."""
+    st = tol if select_tol is None else select_tol
     m = P.shape[0]
     i = rng.integers(0, m, (n_hyp, 3))
     if normal_perp is None:
@@ -260,54 +269,76 @@ def _ransac_plane(P, rng, tol, n_hyp, normal_perp=None):
         return None
     n = n[ok] / nn[ok, None]
     off = np.einsum("ij,ij->i", n, P[i[ok, 0]])
-    inl = np.abs(P @ n.T - off) < tol  # (m, hyp)
+    inl = np.abs(P @ n.T - off) < st  # (m, hyp)
     best = int(np.argmax(inl.sum(axis=0)))
     mask = inl[:, best]
     Q = P[mask]
     if Q.shape[0] < 3:
         return None
+    # refine on the inliers (least-squares plane; with the constraint, the normal that
+    # minimises the residual among those perpendicular to normal_perp)
+    X = Q - Q.mean(axis=0)
     if normal_perp is None:
-        # refine on the inliers (least-squares plane)
-        _, _, Vt = np.linalg.svd(Q - Q.mean(axis=0), full_matrices=False)
+        _, _, Vt = np.linalg.svd(X, full_matrices=False)
         nb_ = Vt[2]
     else:
-        nb_ = n[best]
+        e1, e2 = _perp_basis(normal_perp)
+        w, V = np.linalg.eigh(np.cov(np.column_stack([X @ e1, X @ e2]).T))
+        nb_ = V[0, 0] * e1 + V[1, 0] * e2
     return nb_, float(Q.mean(axis=0) @ nb_), np.abs(P @ nb_ - Q.mean(axis=0) @ nb_) < tol
 
 
 def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
-                   min_face: int = 10, n_hyp: int = 64):
+                   min_face: int = 10, n_hyp: int = 64, select_tol: float | None = None):
     """Box (centre, axes, half-sizes) from its visible faces (1-3 planes found by
     RANSAC), the fraction of points on those faces, the RMS residual [m] and the number
     of faces found. Along an axis spanned by another visible face the
     extent is observed, so the centre is mid-span; with a single face the hidden depth
     is assumed equal to the mean visible half-size."""
-    f1 = _ransac_plane(P, rng, tol, n_hyp)
+    f1 = _ransac_plane(P, rng, tol, n_hyp, select_tol=select_tol)
     if f1 is None or f1[2].sum() < min_face:
         return None, 0.0, np.inf, 0
     n1, o1, in1 = f1
     planes = [(n1, o1)]
     rest = ~in1
+    behind = (P @ n1 - o1) * (1.0 if n1 @ view_dir > 0 else -1.0)  # [m] behind face 1
+    if select_tol is not None and select_tol < tol:
+        # the other faces of a convex box lie behind face 1's plane (seen from the
+        # camera): search them there too beyond the narrow band, since the wide band
+        # swallows the part of a face near a shallow edge
+        rest |= behind > select_tol
     axes = [n1]
     covered = in1.copy()
+    on_face = [in1]  # per plane: its inlier mask
     if rest.sum() >= min_face:
-        f2 = _ransac_plane(P[rest], rng, tol, n_hyp, normal_perp=n1)
-        if f2 is not None and f2[2].sum() >= min_face:
+        f2 = _ransac_plane(P[rest], rng, tol, n_hyp, normal_perp=n1, select_tol=select_tol)
+        if f2 is not None and f2[2].sum() >= min_face and \
+                np.percentile(behind[rest][f2[2]], 90.0) >= tol:
+            # (a side face reaches back from face 1 by more than the noise band; one
+            # that does not is face 1's own noise tail and says nothing about depth)
             n2 = f2[0] - (f2[0] @ n1) * n1
             n2 /= np.linalg.norm(n2)
             axes.append(n2)
             planes.append((n2, float(np.median(P[rest][f2[2]] @ n2))))
             sub = np.flatnonzero(rest)
-            covered[sub[f2[2]]] = True
+            in2 = np.zeros(len(P), bool)
+            in2[sub[f2[2]]] = True
+            covered |= in2
+            on_face.append(in2)
             n3 = np.cross(n1, n2)
             in3 = np.abs(P @ n3 - np.median(P[~covered] @ n3)) < tol if (~covered).sum() else None
             if in3 is not None and (in3 & ~covered).sum() >= min_face:
                 covered |= in3
                 planes.append((n3, float(np.median(P[in3] @ n3))))
+                on_face.append(in3)
             axes.append(n3)
     frac = float(covered.mean())
     res = np.min(np.abs(np.stack([P @ n - o for n, o in planes])), axis=0)
     rms = float(np.sqrt(np.mean(res ** 2)))
+    if len(axes) > 1 and (covered & ~in1).sum() < min_face:
+        # the other faces are (nearly) all within face 1's band: they do not show how
+        # deep the box is behind face 1, so it is a one-face box
+        axes, planes = [n1], planes[:1]
     if len(axes) == 1:
         Q = P[in1]
         c_face = Q.mean(axis=0)
@@ -322,8 +353,22 @@ def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
         s = 1.0 if n1 @ view_dir > 0 else -1.0
         return (c_face + s * n1 * ha, R, np.array([ha, hb, hc])), frac, rms, 1
     R = np.column_stack(axes)
-    proj = P[covered] @ R
-    lo, hi = np.percentile(proj, 1.0, axis=0), np.percentile(proj, 99.0, axis=0)
+    lo, hi = np.empty(3), np.empty(3)
+    for k in range(3):
+        # the extent along a seen face's normal is what the *other* faces span (the
+        # face's own points only show its noise); that face bounds the axis at its
+        # fitted plane, not at the noise tail of its points (~2 sigma nearer the camera)
+        sel = covered & ~on_face[k] if k < len(planes) else covered
+        if sel.sum() < min_face:
+            sel = covered
+        x = P[sel] @ R[:, k]
+        lo[k], hi[k] = np.percentile(x, 1.0), np.percentile(x, 99.0)
+        if k < len(planes):
+            n, o = planes[k]
+            if n @ view_dir > 0:
+                lo[k], hi[k] = o, max(o, hi[k])
+            else:
+                lo[k], hi[k] = min(o, lo[k]), o
     return (R @ (0.5 * (lo + hi)), R, 0.5 * (hi - lo)), frac, rms, len(planes)
 
 
@@ -545,7 +590,8 @@ class ObstacleCompleter:
                 t = np.linspace(0.0, 1.0, k)[:, None]
                 cands.append((rms_c, "capsule", a + t * (b - a), np.full(k, rc),
                               capsule_surface_samples(a, b, rc, cfg.check_spacing)))
-        box, box_frac, box_rms, faces = fit_box_centre(sub, view, self._rng, 2.0 * sig)
+        box, box_frac, box_rms, faces = fit_box_centre(sub, view, self._rng, cfg.box_tol_sigmas * sig,
+                                                           select_tol=cfg.box_select_sigmas * sig)
         if box is not None and box_frac >= cfg.box_fraction:
             centre, R, hh = box
             hh = hh.copy()

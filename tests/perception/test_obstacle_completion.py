@@ -166,3 +166,76 @@ def test_rim_model_is_measured_and_stays_inside_what_is_seen():
         seen_past[sigmas] = free_space_mask(i, j, zs, z, valid, 0.02).mean()
     assert seen_past[0.0] > 0.10
     assert seen_past[CompletionConfig().rim_free_sigmas] == 0.0
+
+
+def _visible_box_points(centre, R, h, cam, spacing, sigma, rng):
+    """Points on the faces of the box (centre, axes R columns, half-sizes h [m]) that face
+    the camera at ``cam``, on a ``spacing`` [m] grid, with Gaussian noise ``sigma`` [m]
+    along the viewing ray (the Kinect's axial noise)."""
+    out = []
+    for ax in range(3):
+        o1, o2 = [a for a in range(3) if a != ax]
+        for sgn in (-1.0, 1.0):
+            n = sgn * R[:, ax]
+            fc = centre + n * h[ax]
+            if n @ (cam - fc) <= 0.0:
+                continue
+            u = np.arange(-h[o1], h[o1] + 1e-9, spacing)
+            v = np.arange(-h[o2], h[o2] + 1e-9, spacing)
+            uu, vv = np.meshgrid(u, v)
+            out.append(fc + uu.reshape(-1, 1) * R[:, o1] + vv.reshape(-1, 1) * R[:, o2])
+    P = np.vstack(out)
+    ray = (P - cam) / np.linalg.norm(P - cam, axis=1)[:, None]
+    return P + ray * rng.normal(0.0, sigma, (len(P), 1))
+
+
+def test_box_faces_meeting_at_a_shallow_roof_are_two_faces():
+    """A 0.12 x 0.10 x 0.05 m box seen across an edge (faces at ~35 and ~55 deg to the
+    view), 8 mm axial noise, 1.5 cm point spacing, a 2-sigma inlier band: with hypotheses
+    ranked in a 1-sigma band the fit finds two faces, the axes within 8 deg and the centre
+    within 1.5 cm (seeded)."""
+    from perception.obstacle_completion import fit_box_centre
+
+    rng = np.random.default_rng(5)
+    cam = np.zeros(3)
+    centre = np.array([0.0, 0.0, 2.0])
+    a = np.radians(35.0)  # rotation about y: the -z face and the -x face both visible
+    R = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    h = np.array([0.06, 0.05, 0.025])
+    sigma = 0.008
+    P = _visible_box_points(centre, R, h, cam, 0.015, sigma, rng)
+    view = centre / np.linalg.norm(centre)
+    box, frac, rms, faces = fit_box_centre(P, view, np.random.default_rng(0), 2.0 * sigma,
+                                           select_tol=1.0 * sigma)
+    assert box is not None and faces >= 2 and frac > 0.9
+    c, Rf, hf = box
+    cosines = np.abs(R.T @ Rf).max(axis=0)
+    assert np.degrees(np.arccos(np.clip(cosines, -1, 1))).max() < 8.0
+    assert np.linalg.norm(c - centre) < 0.015
+    # the seen faces bound the box at their planes: half-sizes within 1.5 cm
+    assert np.abs(np.sort(hf) - np.sort(h)).max() < 0.015
+
+
+def test_box_seen_face_on_is_a_one_face_box():
+    """A 0.16 x 0.25 x 0.25 m box seen 3 deg off a face normal at 1.6 m (6 mm axial noise,
+    1 cm spacing, no side face in view): the noise tail of the front face is no side
+    face, so the fit has one face, its normal within 3 deg of the true one, and the
+    one-face prior half-depth (the mean seen half-size, 0.125 m within 3 cm), not a
+    sliver as thick as the noise band (seeded)."""
+    from perception.obstacle_completion import fit_box_centre
+
+    rng = np.random.default_rng(7)
+    cam = np.zeros(3)
+    centre = np.array([0.0, 0.0, 1.6])
+    a = np.radians(3.0)
+    R = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    h = np.array([0.125, 0.125, 0.08])  # the +-z face (0.25 x 0.25) faces the camera
+    sigma = 0.006
+    P = _visible_box_points(centre, R, h, cam, 0.01, sigma, rng)
+    view = centre / np.linalg.norm(centre)
+    box, frac, rms, faces = fit_box_centre(P, view, np.random.default_rng(0), 2.0 * sigma,
+                                           select_tol=1.0 * sigma)
+    assert box is not None and faces == 1
+    c, Rf, hf = box
+    assert np.degrees(np.arccos(min(1.0, abs(Rf[:, 0] @ R[:, 2])))) < 3.0
+    assert abs(hf[0] - 0.5 * (hf[1] + hf[2])) < 1e-9 and abs(hf[0] - 0.125) < 0.03

@@ -12,7 +12,10 @@ and |p_cr - p_co| = d.
 
 Estimation from noisy front-surface points: the raw minimum over many noisy points is
 biased low (the extreme of the noise), so d is the mean of the ``k_nearest`` smallest
-distances, and p_co is moved along the p_cr -> p_co direction to match it. Samples of a
+distances - of those within ``noise_band`` x the point noise of the nearest, since near
+an edge or a thin part the next-nearest points step away by the pixel pitch (1-2 cm at
+1.5-3 m) and their mean lifted d by up to that - and p_co is moved along the p_cr -> p_co
+direction to match it. Samples of a
 fitted obstacle model (``exact``) are noise-free and taken as they are.
 """
 from __future__ import annotations
@@ -36,6 +39,8 @@ class CollisionConfig:
     """Collision-point estimation settings."""
 
     k_nearest: int = 4  # [points] averaged for d (noise de-biasing)
+    noise_band: float = 2.0  # of the k nearest, only those within this x the point noise
+    # sigma of the nearest are averaged (0: all k); farther ones are other geometry
     max_distance: float = 10.0  # [m] d reported when no obstacle is seen
 
     def __post_init__(self) -> None:
@@ -87,10 +92,12 @@ class CollisionPointFinder:
 
     def find(self, obstacle_points: np.ndarray, joint_points: np.ndarray,
              radii: np.ndarray, point_radii: np.ndarray | None = None,
-             exact: np.ndarray | None = None) -> ArmCollisionEstimate:
+             exact: np.ndarray | None = None,
+             point_sigma: np.ndarray | None = None) -> ArmCollisionEstimate:
         """``obstacle_points`` (M, 3) [m] (optionally spheres of ``point_radii`` (M,)
         [m], for fitted obstacle models; ``exact`` (M,) marks such noise-free model
-        samples), ``joint_points`` (8, 3) [m], arm ``radii`` (7,) [m]."""
+        samples), ``joint_points`` (8, 3) [m], arm ``radii`` (7,) [m]; ``point_sigma``
+        (M,) [m] the expected depth noise of each point (None: no noise band)."""
         J = np.ascontiguousarray(joint_points, dtype=np.float64)
         R = np.ascontiguousarray(radii, dtype=np.float64)
         if J.shape != (N_SEGMENTS + 1, 3) or R.shape != (N_SEGMENTS,):
@@ -114,6 +121,14 @@ class CollisionPointFinder:
             k = min(self.config.k_nearest, meas.size)
             dm = dist[meas]
             near = np.argpartition(dm, k - 1)[:k] if k < meas.size else np.arange(meas.size)
+            if point_sigma is not None and self.config.noise_band > 0.0:
+                # the k nearest of a face turned to the arm differ by noise; those of an
+                # edge or a thin part coming towards the arm step away by the pixel
+                # pitch (1-2 cm at 1.5-3 m) and would lift d by it: average only those
+                # within the noise band of the nearest
+                j = near[np.argmin(dm[near])]
+                band = self.config.noise_band * float(point_sigma[meas[j]])
+                near = near[dm[near] <= dm[j] + band]
             d = float(max(0.0, np.mean(dm[near])))
         s = int(seg[i])
         axis_pt = J[s] + tpar[i] * (J[s + 1] - J[s])

@@ -524,6 +524,10 @@ class ObstacleCompleter:
         self.last_kinds: list[str] = []
         self._rng = np.random.default_rng(0)
 
+    def noise_sigma(self, z) -> np.ndarray:
+        """Expected per-point noise [m] at range z [m] (at least ``noise_floor``)."""
+        return np.maximum(self.config.noise_floor, self._noise(np.asarray(z, float)))
+
     def complete(self, point_labels: np.ndarray, pts: np.ndarray, valid: np.ndarray,
                  zc: np.ndarray, cam_origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Obstacle points, their radii [m] and whether each is a (noise-free) model

@@ -31,6 +31,26 @@ def test_exact_points_give_exact_surface_distance():
     assert np.linalg.norm(est.p_cr - (J[4] + t * u)) == pytest.approx(R[4], abs=1e-9)
 
 
+def test_noise_band_averages_noise_not_an_edge_stepping_away():
+    """Measured points beside the forearm at analytic distances: an edge whose samples
+    step away by a 1.5 cm pixel pitch (0.10, 0.115, 0.13, 0.145 m) gives d = 0.10 m (the
+    nearest alone: the others are not within 2 x 5 mm of it; averaging all 4 gave
+    0.1225); a noisy face (0.100, 0.103, 0.106, 0.108 m) is averaged as before
+    (0.10425 m). Tolerance 1e-9 m (exact arithmetic)."""
+    J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
+    mid = 0.5 * (J[4] + J[5])
+    n = np.cross(J[5] - J[4], [0.0, 0.0, 1.0])
+    n /= np.linalg.norm(n)
+    finder = CollisionPointFinder()
+    for dists, want in (([0.10, 0.115, 0.13, 0.145], 0.10),
+                        ([0.100, 0.103, 0.106, 0.108], 0.10425)):
+        pts = np.array([mid + n * (R[4] + d) for d in dists])
+        est = finder.find(pts, J, R, point_sigma=np.full(len(pts), 0.005))
+        assert est.d == pytest.approx(want, abs=1e-9)
+    est = finder.find(pts, J, R)  # no noise figures: the plain mean of the k nearest
+    assert est.d == pytest.approx(0.10425, abs=1e-9)
+
+
 def test_no_obstacle_points_means_no_obstacle():
     J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
     est = CollisionPointFinder().find(np.zeros((0, 3)), J, R)

@@ -47,3 +47,33 @@ def test_first_reason_wins_and_wait_times_out_when_unset():
     flag.set_from_signal(signal.SIGINT)
     flag.set("done")
     assert flag.reason == "duration" and flag.wait(0)
+
+
+def test_survives_a_signal_storm_while_waiting(tmp_path):
+    # the same storm deadlocks the old pattern (handler calling Event.set() while the loop
+    # waits on that Event) within seconds here: 2 ms between signals, for 3 s
+    import faulthandler
+    import subprocess
+    import sys
+    faulthandler.dump_traceback_later(60, exit=True)  # a deadlock must fail the run, not hang it
+    flag = StopFlag(poll_s=0.0005)
+    got = [0]
+
+    def handler(signum, frame):
+        got[0] += 1
+        flag.set_from_signal(signum, frame)
+
+    with signals_handled(handler, (signal.SIGUSR2,)):
+        storm = subprocess.Popen([sys.executable, "-c", (
+            "import os, signal, time\n"
+            "t = time.monotonic()\n"
+            f"while time.monotonic() - t < 3.0:\n    os.kill({os.getpid()}, signal.SIGUSR2); time.sleep(0.002)\n")])
+        woke = 0
+        deadline = time.monotonic() + 30.0
+        while storm.poll() is None and time.monotonic() < deadline:
+            if flag.wait(0.0005):
+                flag.reason = None
+                woke += 1
+        assert storm.wait(10) == 0
+    faulthandler.cancel_dump_traceback_later()
+    assert got[0] > 100 and woke > 100, (got[0], woke)

@@ -54,7 +54,7 @@ class CompletionConfig:
     noise_floor: float = 0.003  # [m] lower bound of the expected per-point noise
     box_fraction: float = 0.9  # points on <= 3 orthogonal planes for the box model
     sample_spacing: float = 0.008  # [m] spacing of model surface / axis samples
-    min_fit_points: int = 15  # [points] fewer are too few for a curved-surface fit
+    min_fit_points: int = 15  # [points] fewer are too few for a curved-surface or box fit
     min_points: int = 12  # [points] smaller components get no primitive model
     fit_points: int = 400  # [points] subsample for the fits
     max_radius: float = 0.5  # [m] larger fitted radii are flat patches, not curved solids
@@ -594,8 +594,11 @@ class ObstacleCompleter:
                 t = np.linspace(0.0, 1.0, k)[:, None]
                 cands.append((rms_c, "capsule", a + t * (b - a), np.full(k, rc),
                               capsule_surface_samples(a, b, rc, cfg.check_spacing)))
-        box, box_frac, box_rms, faces = fit_box_centre(sub, view, self._rng, cfg.box_tol_sigmas * sig,
-                                                           select_tol=cfg.box_select_sigmas * sig)
+        # a box (9 parameters) from fewer points than a curved fit needs was mostly a
+        # noise-shaped guess (spheres, rods seen by 12-14 points at 2.5 m+)
+        box, box_frac, box_rms, faces = (fit_box_centre(sub, view, self._rng, cfg.box_tol_sigmas * sig,
+                                                        select_tol=cfg.box_select_sigmas * sig)
+                                         if P.shape[0] >= cfg.min_fit_points else (None, 0.0, np.inf, 0))
         if box is not None and box_frac >= cfg.box_fraction:
             centre, R, hh = box
             hh = hh.copy()

@@ -40,11 +40,19 @@ Choices (the paper leaves them open):
   let a closest point near the hand (link 7, which the null space can hardly move
   without moving the EE) ask for joint speeds the velocity scaling then had to cut, and
   the dynamic level lagged (a capsule beside the hand in experiment C: 22 mm EE
-  deviation, 56 envelope violations). So ε is also at least |s|/(2 row_z_max) (s the
-  right-hand side of (17)), which bounds |z| ≤ row_z_max = 5 rad/s, about the joints'
-  own limits (1.5–4 rad/s). It is a soft bound: a row whose exact solution needs z_x
-  gets the fraction 1/(1 + (z_x/(2 row_z_max))²) of it, 99 % at 1 rad/s, 95 % at 2.3
-  rad/s, 80 % at 5 rad/s. The floor fades z out
+  deviation, 56 envelope violations). So ε is also at least |s|/(2 c) (s the
+  right-hand side of (17)), which bounds |z| ≤ c: c = row_z_max = 5 rad/s, or less,
+  the null-space speed along the row r at which its first joint reaches its speed
+  limit, min_j vmax_j |r|/|r_j| (``row_speed_cap``), so no row asks any joint for more
+  than it can do. The joint part matters near the shoulder: a point on link 1 or 2
+  (one or two joints above it) moves 0.01–0.03 m along n per rad of null-space motion,
+  and with 5 rad/s alone its row drove s0 at 3–5 rad/s against 1.35 rad/s; the velocity
+  scaling then cut every other row and the restoration term with it, and the dynamic
+  level left its envelope (84 and 113 violations, truth and Kinect, with a sphere
+  rising below the elbow in a D variant; 0 with the joint cap). It is a soft bound: a
+  row whose exact solution needs z_x gets the fraction 1/(1 + (z_x/(2c))²) of it, 99 %
+  at z_x = 0.2 c, 80 % at z_x = c; a row needing far more than the joints can give
+  gets ~4c²/z_x, little, rather than the joints' whole range. The floor fades z out
   when |v| ≲ v_floor, where the direction of v is noise (restoration with e_r ≈ 0).
 * avoidance off: z_o = 0 and α = 0 (restoration is not weakened near an obstacle nobody
   avoids). restoration off: z_r = 0.
@@ -144,7 +152,7 @@ class KinematicParams:
     w0: float = 0.03  # [m³/rad³] manipulability below which J_e† is damped
     lambda_max: float = 0.05  # [m/rad] damping at manipulability 0
     row_damping: float = 0.01  # [m/rad] relative damping of the reduced rows (17), (18)
-    row_z_max: float = 5.0  # [rad/s] no reduced row asks for more null-space speed than this
+    row_z_max: float = 5.0  # [rad/s] no reduced row asks for more null-space speed than this (nor any joint beyond vmax)
     row_velocity_floor: float = 0.002  # [m/s] reduced rows fade out below this |ẋ_o|, |ẋ_r|
     joint_margin: float = 0.02  # [rad] θ_d kept this far inside the URDF limits
     limit_band: float = 0.2  # [rad] strip inside the box where the null-space push acts
@@ -191,15 +199,27 @@ class KinematicParams:
         require(self.link_memory_s > 0, f"{p}.link_memory_s must be > 0 [s]")
 
 
+def row_speed_cap(row: np.ndarray, z_max: float, vmax: np.ndarray | None) -> float:
+    """Null-space speed [rad/s] along row at which the first joint reaches its speed limit
+    vmax [rad/s] (None: no joint limit), at most z_max."""
+    if vmax is None:
+        return z_max
+    a = np.abs(row)
+    nrm = math.sqrt(float(row @ row))
+    per_joint = np.divide(vmax * nrm, a, out=np.full(len(a), math.inf), where=a > 0.0)
+    return min(z_max, float(per_joint.min()))
+
+
 def reduced_null_motion(v: np.ndarray, jac: np.ndarray, nproj: np.ndarray, dq0: np.ndarray,
-                        damping: float, v_floor: float, z_max: float = math.inf) -> np.ndarray:
+                        damping: float, v_floor: float, z_max: float = math.inf,
+                        vmax: np.ndarray | None = None) -> np.ndarray:
     """The dimension-reduction solution (15)-(18): the minimum-norm z [rad/s] with
 
         vᵀ J (θ̇_0 + N z) = vᵀ v,
 
     i.e. the point(s) of J move by v as projected on v, through the null space N only
     (the EE task θ̇_0 untouched). Damped as rᵀ/(r rᵀ + ε²), ε = damping·sqrt(|v|²+v_floor²)
-    and ε ≥ |s|/(2 z_max), s = vᵀv − vᵀJθ̇_0 (then |z| ≤ z_max [rad/s]).
+    and ε ≥ |s|/(2 c), s = vᵀv − vᵀJθ̇_0, c = ``row_speed_cap`` (then |z| ≤ c [rad/s]).
     """
     vv = float(v @ v)
     if vv == 0.0:
@@ -207,30 +227,33 @@ def reduced_null_motion(v: np.ndarray, jac: np.ndarray, nproj: np.ndarray, dq0: 
     vj = v @ jac
     row = vj @ nproj
     s = vv - float(vj @ dq0)
-    eps2 = max(damping * damping * (vv + v_floor * v_floor), s * s / (4.0 * z_max * z_max))
+    cap = row_speed_cap(row, z_max, vmax)
+    eps2 = max(damping * damping * (vv + v_floor * v_floor), s * s / (4.0 * cap * cap))
     return row * (s / (float(row @ row) + eps2))
 
 
 def stacked_null_motion(vjs: np.ndarray, vvs: np.ndarray, nproj: np.ndarray, dq0: np.ndarray,
-                        damping: float, v_floor: float, z_max: float = math.inf) -> np.ndarray:
+                        damping: float, v_floor: float, z_max: float = math.inf,
+                        vmax: np.ndarray | None = None) -> np.ndarray:
     """(17) for several rows at once: the minimum-norm z [rad/s] with vj_i·(θ̇_0 + N z) = vv_i
     for every row (vj_i = v_iᵀ J_i, vv_i = v_iᵀ v_i), damped per row like
     ``reduced_null_motion``: z = Rᵀ (R Rᵀ + E)⁻¹ s, R = vj N, s = vv − vj θ̇_0,
-    E_ii = max(damping² (vv_i + v_floor²), s_i²/(4 z_max²))."""
+    E_ii = max(damping² (vv_i + v_floor²), s_i²/(4 c_i²)), c_i = ``row_speed_cap`` of r_i."""
     R = vjs @ nproj
     s = vvs - vjs @ dq0
-    G = R @ R.T + np.diag(np.maximum(damping * damping * (vvs + v_floor * v_floor), s * s / (4.0 * z_max * z_max)))
+    cap = np.array([row_speed_cap(r, z_max, vmax) for r in R])
+    G = R @ R.T + np.diag(np.maximum(damping * damping * (vvs + v_floor * v_floor), s * s / (4.0 * cap * cap)))
     return R.T @ np.linalg.solve(G, s)
 
 
 def avoidance_null_motion(v: np.ndarray, jac: np.ndarray, extra: list[tuple[np.ndarray, np.ndarray]],
                           nproj: np.ndarray, dq0: np.ndarray, damping: float, v_floor: float,
-                          z_max: float = math.inf) -> np.ndarray:
+                          z_max: float = math.inf, vmax: np.ndarray | None = None) -> np.ndarray:
     """z_o: (10)/(17) for the closest point (v, jac) as an equality, the other links'
     rows ``extra`` [(v_k, J_k)] as inequalities v_kᵀ J_k θ̇ ≥ v_kᵀ v_k, by an active set
     (a violated row joins the stack, which is solved again). With every extra row met
     this is ``reduced_null_motion``."""
-    z = reduced_null_motion(v, jac, nproj, dq0, damping, v_floor, z_max)
+    z = reduced_null_motion(v, jac, nproj, dq0, damping, v_floor, z_max, vmax)
     if not extra:
         return z
     vjs, vvs = [v @ jac], [float(v @ v)]
@@ -246,7 +269,7 @@ def avoidance_null_motion(v: np.ndarray, jac: np.ndarray, extra: list[tuple[np.n
                 vvs.append(vv)
         if not added:
             break
-        z = stacked_null_motion(np.array(vjs), np.array(vvs), nproj, dq0, damping, v_floor, z_max)
+        z = stacked_null_motion(np.array(vjs), np.array(vvs), nproj, dq0, damping, v_floor, z_max, vmax)
     return z
 
 
@@ -529,11 +552,11 @@ class KinematicController:
             z = np.zeros(N_JOINTS)
             if j_o is not None and float(xdot_o @ xdot_o) > 0.0:
                 zs["o"] = avoidance_null_motion(xdot_o, j_o, extra, nw, dq0, p.row_damping, p.row_velocity_floor,
-                                                p.row_z_max)
+                                                p.row_z_max, lim.vmax)
                 z = z + alpha * zs["o"]
             if xdot_r is not None and float(xdot_r @ xdot_r) > 0.0:
                 zs["r"] = reduced_null_motion(xdot_r, j_r, nw, dq0, p.row_damping, p.row_velocity_floor,
-                                              p.row_z_max)
+                                              p.row_z_max, lim.vmax)
                 z = z + (1.0 - alpha) * zs["r"]
             return z
 

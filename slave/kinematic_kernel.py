@@ -167,9 +167,22 @@ def _rowvec(v, J):
 
 
 @njit(cache=True)
-def _reduced(vj, vv, nproj, dq0, damping, v_floor, z_max):
+def row_cap(row, rr, vmax, z_max):
+    """Null-space speed [rad/s] along row (rr = row·row) at which the first joint reaches
+    its speed limit vmax [rad/s], at most z_max."""
+    cap = z_max
+    nrm = math.sqrt(rr)
+    for j in range(N_JOINTS):
+        a = abs(row[j])
+        if a * cap > vmax[j] * nrm:
+            cap = vmax[j] * nrm / a
+    return cap
+
+
+@njit(cache=True)
+def _reduced(vj, vv, nproj, dq0, damping, v_floor, z_max, vmax):
     """(17)/(18) given vj = vᵀJ and vv = vᵀv: z = rᵀ (vv − vj·dq0)/(r rᵀ + ε²), r = vj N,
-    ε² = max(damping² (vv + v_floor²), s²/(4 z_max²)) (so |z| ≤ z_max, s = vv − vj·dq0)."""
+    ε² = max(damping² (vv + v_floor²), s²/(4 c²)), c = ``row_cap`` (so |z| ≤ c, s = vv − vj·dq0)."""
     row = np.zeros(N_JOINTS)
     for j in range(N_JOINTS):
         s = 0.0
@@ -181,17 +194,18 @@ def _reduced(vj, vv, nproj, dq0, damping, v_floor, z_max):
     for j in range(N_JOINTS):
         s -= vj[j] * dq0[j]
         rr += row[j] * row[j]
-    eps2 = max(damping * damping * (vv + v_floor * v_floor), s * s / (4.0 * z_max * z_max))
+    cap = row_cap(row, rr, vmax, z_max)
+    eps2 = max(damping * damping * (vv + v_floor * v_floor), s * s / (4.0 * cap * cap))
     f = s / (rr + eps2)
     return row * f
 
 
 @njit(cache=True)
-def _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max):
+def _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max, vmax):
     """Stacked form of (17) for m rows: the minimum-norm z [rad/s] with
     vj_i · (dq0 + N z) = vv_i for every row i < m, damped as Rᵀ (R Rᵀ + E)⁻¹ s, R rows
     r_i = vj_i N, s_i = vv_i − vj_i·dq0, E_ii = max(damping² (vv_i + v_floor²),
-    s_i²/(4 z_max²)) (with m = 1 this is ``_reduced``). R Rᵀ + E is SPD (E > 0): solved by Cholesky."""
+    s_i²/(4 c_i²)), c_i = ``row_cap`` of r_i (with m = 1 this is ``_reduced``). R Rᵀ + E is SPD (E > 0): solved by Cholesky."""
     R = np.zeros((m, N_JOINTS))
     s = np.zeros(m)
     for i in range(m):
@@ -210,8 +224,9 @@ def _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max):
             g = 0.0
             for j in range(N_JOINTS):
                 g += R[i, j] * R[k, j]
-            if i == k:
-                g += max(damping * damping * (vv[i] + v_floor * v_floor), s[i] * s[i] / (4.0 * z_max * z_max))
+            if i == k:  # g = r_i·r_i here
+                cap = row_cap(R[i], g, vmax, z_max)
+                g += max(damping * damping * (vv[i] + v_floor * v_floor), s[i] * s[i] / (4.0 * cap * cap))
             for c in range(k):
                 g -= L[i, c] * L[k, c]
             if i == k:
@@ -237,13 +252,13 @@ def _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max):
 
 
 @njit(cache=True)
-def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max):
+def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max, vmax):
     """z_o of (17) for the closest point (an equality row, the paper's (10)) with the
     other links' rows as inequalities vj_k·θ̇ ≥ vv_k ("move away at least this fast"),
     by an active set: a row is added (as an equality) when the solution so far violates
     it, and the stack is solved again (``_stacked``); at most nx passes. A row that is
     met is left out, so with one link near this is exactly ``_reduced``."""
-    z = _reduced(vj_o, vv_o, nproj, dq0, damping, v_floor, z_max)
+    z = _reduced(vj_o, vv_o, nproj, dq0, damping, v_floor, z_max, vmax)
     if nx == 0:
         return z
     act = np.zeros(nx, dtype=np.bool_)
@@ -269,7 +284,7 @@ def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max):
                 added = True
         if not added:
             break
-        z = _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max)
+        z = _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max, vmax)
     return z
 
 
@@ -366,10 +381,10 @@ def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, v
         else:
             z = np.zeros(N_JOINTS)
             if vv_o > 0.0:
-                z_o = _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nfull, dq0, damping, v_floor, z_max)
+                z_o = _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nfull, dq0, damping, v_floor, z_max, vmax)
                 z += a_o * z_o
             if vv_r > 0.0:
-                z_r = _reduced(vj_r, vv_r, nfull, dq0, damping, v_floor, z_max)
+                z_r = _reduced(vj_r, vv_r, nfull, dq0, damping, v_floor, z_max, vmax)
                 z += a_r * z_r
             zn = _matvec7(nfull, z)
             sc = 1.0  # null-space scaling: largest s in [0, 1] keeping every |θ̇_i| <= vmax_i

@@ -325,11 +325,12 @@ def test_other_link_rows_are_inequalities_met_by_the_active_set(kin):
         # the compiled version, at the default damping (nearly undamped the stack is too
         # ill-conditioned for two solvers to agree to 1e-12)
         p = KinematicParams()
-        z = avoidance_null_motion(v, jm, extra, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max)
+        vmax = p.velocity_fraction * VELOCITY_LIMITS
+        z = avoidance_null_motion(v, jm, extra, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
         vj_x = np.array([vk @ jk for vk, jk in extra])
         vv_x = np.array([float(vk @ vk) for vk, _ in extra])
         zk = kk._avoid_z(v @ jm, float(v @ v), vj_x, vv_x, len(extra), nproj, dq0, p.row_damping,
-                         p.row_velocity_floor, p.row_z_max)
+                         p.row_velocity_floor, p.row_z_max, vmax)
         assert np.abs(zk - z).max() < 1e-12
     assert n_active >= 20 and n_met >= 10, (n_active, n_met)  # the active set really did something
 
@@ -358,3 +359,37 @@ def test_poorly_placed_row_asks_at_most_row_z_max(kin):
     good_cap = reduced_null_motion(v, j_good, nproj, np.zeros(7), 0.01, 0.002, 5.0)
     assert np.linalg.norm(good_inf) < 5.0
     assert 0.9 * np.linalg.norm(good_inf) <= np.linalg.norm(good_cap) <= np.linalg.norm(good_inf)
+
+
+def test_row_asks_no_joint_beyond_its_speed_limit(kin):
+    """With the joints' speed limits given (``row_speed_cap``), a single reduced row asks no
+    joint for more than its vmax (to 1e-12 rad/s), whatever the row's placement: a point
+    near the shoulder (link 2, moved by s0 and s1 only, ~0.01-0.03 m/rad) that
+    row_z_max = 5 rad/s alone let drive s0 at 3-5 rad/s against its 1.35 rad/s. A row
+    that needs only a fraction of the limits is left as it was (to 1 %). The compiled
+    ``_reduced`` and ``_stacked`` give the numpy values (to 1e-12 rad/s)."""
+    from slave.kinematic_controller import stacked_null_motion
+    rng = np.random.default_rng(12)
+    p = KinematicParams()
+    vmax = p.velocity_fraction * VELOCITY_LIMITS
+    n_capped = 0
+    for _ in range(200):
+        v, jm, extra, nproj, dq0 = _rows(kin, rng, 1)
+        pts = kin.joint_points(NATURAL_POSTURE)
+        j_sh = kin.point_jacobian(NATURAL_POSTURE, 1, pts[2])  # link 2: two joints above it
+        for jac in (jm, j_sh, extra[0][1]):
+            z = reduced_null_motion(v, jac, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
+            z5 = reduced_null_motion(v, jac, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max)
+            assert np.all(np.abs(z) <= vmax + 1e-12)
+            if np.all(np.abs(z5) <= 0.2 * vmax):
+                assert np.linalg.norm(z - z5) <= 0.01 * np.linalg.norm(z5)
+            n_capped += bool(np.any(np.abs(z5) > vmax))
+            zk = kk._reduced(v @ jac, float(v @ v), nproj, dq0, p.row_damping, p.row_velocity_floor,
+                             p.row_z_max, vmax)
+            assert np.abs(zk - z).max() < 1e-12
+        vjs = np.array([v @ jm, v @ j_sh])
+        vvs = np.array([float(v @ v)] * 2)
+        zs = stacked_null_motion(vjs, vvs, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
+        zsk = kk._stacked(vjs, vvs, 2, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
+        assert np.abs(zsk - zs).max() < 1e-12
+    assert n_capped >= 20, n_capped  # the bound really acted

@@ -104,3 +104,20 @@ def test_C_capsule_along_the_forearm_keeps_the_ee_and_the_envelope():
     assert m["waypoints_reached"] and len(m["waypoint_errors_m"]) >= 3, m["waypoint_errors_m"]
     assert m["envelope_violations"] == 0, m["envelope_violations"]
     assert m["ee_deviation_max_m"] <= 0.01, m["ee_deviation_max_m"]
+
+
+def test_sphere_rising_below_the_elbow_past_the_shoulder_keeps_the_envelope():
+    """A sphere (r = 0.06 m) rising at 0.2 m/s from below the shoulder to 0.10 m below the
+    elbow, the EE held (sweep case D9). A known limit, not the issue's requirement: the
+    sphere passes within d_o of links 1-2, which the null space moves only 0.01-0.03 m per
+    rad, and following the posture family the arm starts in (s0 turning away from it
+    first), a quasi-static clearance search with the EE fixed finds less than 0.10 m with
+    the sphere 0.38-0.43 m high (0.093 m at best), so the true distance dips to ~0.09 m. Checked: no contact, clearance within 1.5 cm of d_c,
+    and no envelope violation (84 before rows were bounded by the joints' speed limits,
+    when the shoulder rows drove s0 at 3-5 rad/s against 1.35 rad/s). 5 s: the closest
+    pass is at 1.7 s, the obstacle is back at its start at 4.6 s."""
+    m = run("restoration", approach("sphere", [0.06], [0.3244, -0.3966, 0.2078], [0.3244, -0.3966, 0.4678], 0.2)
+            [:-1] + ["duration_s=5.0"])
+    assert m["contacts"] == 0
+    assert m["min_distance_m"] >= D_C - 0.015, m["min_distance_m"]
+    assert m["envelope_violations"] == 0, m["envelope_violations"]

@@ -365,7 +365,7 @@ class KinematicController:
         self._parallel = ParallelSystem(kin, self.limits, params.k_p, params.w0, params.lambda_max,
                                         RESTORATION_POINTS)
         if self.fast:
-            self._snap_d = FKSnapshot(kin, RESTORATION_POINTS, all_points=True)
+            self._snap_d = FKSnapshot(kin, RESTORATION_POINTS)
             self._snap_r = FKSnapshot(kin, RESTORATION_POINTS)
             self._ridx_arr = np.array(RESTORATION_POINTS, dtype=np.int64)
             prm = {**{f: getattr(params, f) for f in PARAM_NAMES}, "limit_band": self.limits.band}

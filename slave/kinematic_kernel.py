@@ -1,12 +1,12 @@
 """Compiled tick of the kinematic level: the algebra of (5)-(21) and (11) in one numba
-call, fed by one Pinocchio ``computeJointJacobians`` per posture.
+call, fed by one compiled FK + Jacobian (``slave.fk_kernel``) per posture.
 
 Same mathematics as the readable numpy path of ``KinematicController(fast=False)`` (which
 goes through ``ArmKinematics.point_jacobian`` and ``slave.pinv``); the tests check the two
 agree. It exists because at 3×7 sizes every numpy call costs ~1 µs of dispatch, and a
 tick needs ~100 of them: the numpy path takes ~150 µs here, this one ~35 µs (both with FK + Jacobians).
 
-Jacobians: Pinocchio's world spatial Jacobian J6 (rows 0..2 the linear velocity of the
+Jacobians: the world spatial Jacobian J6 (Pinocchio's convention) (rows 0..2 the linear velocity of the
 point at the world origin, 3..5 the angular velocity) gives the velocity of any world
 point p on the link after joint k−1 as column j < k: J6[0:3, j] + J6[3:6, j] × p (the
 same formula as ``ArmKinematics.point_jacobian``), zero for j ≥ k.
@@ -16,11 +16,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pinocchio as pin
 from numba import njit
 
-from common.errors import ConfigError
 from common.kinematics import ArmKinematics
+from slave.fk_kernel import ArmFK
 
 N_JOINTS = 7
 
@@ -34,39 +33,22 @@ PARAM_NAMES = ("k_e", "xdot_max", "k_r", "k_p", "w0", "lambda_max", "row_damping
 
 
 class FKSnapshot:
-    """FK + joint Jacobians of one posture with a private Pinocchio data: the restoration
-    points and the EE (rows of ``P``), with ``all_points`` every joint point and the EE
-    (rows of ``A``), and the world spatial Jacobian ``J6`` (6, 7)."""
+    """FK + joint Jacobians of one posture (``slave.fk_kernel``, compiled; Pinocchio is its
+    reference): the restoration points and the EE (rows of ``P``), every joint point and
+    the EE (rows of ``A``), and the world spatial Jacobian ``J6`` (6, 7). The arrays are
+    reused by the next ``update``."""
 
-    def __init__(self, kin: ArmKinematics, point_indices: tuple[int, ...], all_points: bool = False) -> None:
-        self.model = kin.model
-        self.data = kin.model.createData()
-        fid = self.model.getFrameId(f"{kin.arm}_gripper")
-        frame = self.model.frames[fid]
-        if frame.parentJoint != N_JOINTS:
-            raise ConfigError(f"{kin.arm}_gripper is not attached after the last arm joint")
-        self._ee_local = np.array(frame.placement.translation)
-        self._idx = tuple(int(i) + 1 for i in point_indices)  # joint point i = oMi[i + 1]
+    def __init__(self, kin: ArmKinematics, point_indices: tuple[int, ...]) -> None:
+        self._fk = ArmFK(kin)
+        self._idx = np.array([int(i) for i in point_indices], dtype=np.int64)  # joint point i = A[i]
         self.P = np.zeros((len(self._idx) + 1, 3))  # [m] points, then the EE
-        self._all = bool(all_points)
-        self.A = np.zeros((N_JOINTS + 1, 3))  # [m] all joint points S0..W2, then the EE (if all_points)
-        self.J6 = np.zeros((6, N_JOINTS))
+        self.A = self._fk.A  # [m] all joint points S0..W2, then the EE
+        self.J6 = self._fk.J6
 
     def update(self, q: np.ndarray) -> None:
-        pin.computeJointJacobians(self.model, self.data, q)
-        omi = self.data.oMi
-        P, A = self.P, self.A
-        if self._all:
-            for i in range(N_JOINTS):
-                A[i] = omi[i + 1].translation
-            for r, i in enumerate(self._idx):
-                P[r] = A[i - 1]
-        else:
-            for r, i in enumerate(self._idx):
-                P[r] = omi[i].translation
-        m = omi[N_JOINTS]
-        P[-1] = A[N_JOINTS] = m.rotation @ self._ee_local + m.translation
-        self.J6 = self.data.J
+        self._fk.update(q)
+        self.P[:-1] = self.A[self._idx]
+        self.P[-1] = self.A[N_JOINTS]
 
 
 @njit(cache=True)

@@ -22,12 +22,13 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Workloads: " + ", ".join(WORKLOADS)))
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--only", metavar="NAME", action="append", default=[],
-                   help="run only this workload (repeatable)")
+                   help="run only this workload (repeatable, or comma-separated: --only networks,slave)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     from telerobot.bench import WORKLOADS, run
+    args.only = [n.strip() for item in args.only for n in item.split(",") if n.strip()]
     bad = [n for n in args.only if n not in WORKLOADS]
     if bad:
         raise ConfigError(f"unknown workload(s) {', '.join(bad)}; valid: {', '.join(WORKLOADS)}")

@@ -83,7 +83,12 @@ Choices (the paper leaves them open):
   d_j = max(own distance, d), speed β γ(d_j) v_max along its own outward normal. These
   rows are inequalities ("move away at least this fast"): the closest point's row is
   (10) as an equality, and a row joins the stack (solved as one damped system) only when
-  the solution so far violates it, so with one link near nothing changes. A departure
+  the solution so far violates it, so with one link near nothing changes. One row joins
+  per pass (the one short by the most m/s) and a row the new solution more than meets
+  leaves again: adding every violated row at once kept rows that another row's motion
+  had already satisfied, each holding its link back to exactly its own speed, and
+  whether such a row got in flipped from tick to tick (a 3 mm/s row stepped θ̇_d by
+  0.9 rad/s; C3 capsule sweep case with Kinect: 17 envelope violations, 0 now). A departure
   from the paper (its (8)-(10) have one point); ``multi_link = false`` gives the single row.
 * Approach gate on (8) (``slave.approach``): the paper's ẋ_o keeps pushing while
   d < d_o even when the obstacle has stopped; against a static obstacle the arm then
@@ -250,26 +255,31 @@ def avoidance_null_motion(v: np.ndarray, jac: np.ndarray, extra: list[tuple[np.n
                           nproj: np.ndarray, dq0: np.ndarray, damping: float, v_floor: float,
                           z_max: float = math.inf, vmax: np.ndarray | None = None) -> np.ndarray:
     """z_o: (10)/(17) for the closest point (v, jac) as an equality, the other links'
-    rows ``extra`` [(v_k, J_k)] as inequalities v_kᵀ J_k θ̇ ≥ v_kᵀ v_k, by an active set
-    (a violated row joins the stack, which is solved again). With every extra row met
+    rows ``extra`` [(v_k, J_k)] as inequalities v_kᵀ J_k θ̇ ≥ v_kᵀ v_k, by a primal
+    active set: per pass an active row the solution more than meets (negative
+    multiplier) leaves, else the inactive row short by the most [m/s] joins, and the
+    stack is solved again (at most 2 len(extra) + 1 passes). With every extra row met
     this is ``reduced_null_motion``."""
     z = reduced_null_motion(v, jac, nproj, dq0, damping, v_floor, z_max, vmax)
     if not extra:
         return z
-    vjs, vvs = [v @ jac], [float(v @ v)]
     rows = [(vk @ jk, float(vk @ vk)) for vk, jk in extra]
     active = [False] * len(rows)
-    for _ in range(len(rows)):
+    for _ in range(2 * len(rows) + 1):
         dq = dq0 + nproj @ z
-        added = False
-        for k, (vj, vv) in enumerate(rows):
-            if not active[k] and float(vj @ dq) < vv:
-                active[k] = added = True
-                vjs.append(vj)
-                vvs.append(vv)
-        if not added:
+        g = [(float(vj @ dq) - vv) / math.sqrt(vv) for vj, vv in rows]  # [m/s] beyond the asked speed
+        drop = [k for k in range(len(rows)) if active[k] and g[k] > 0.0]
+        add = [k for k in range(len(rows)) if not active[k] and g[k] < 0.0]
+        if drop:
+            active[max(drop, key=lambda k: g[k])] = False
+        elif add:
+            active[min(add, key=lambda k: g[k])] = True
+        else:
             break
-        z = stacked_null_motion(np.array(vjs), np.array(vvs), nproj, dq0, damping, v_floor, z_max, vmax)
+        on = [k for k in range(len(rows)) if active[k]]
+        z = stacked_null_motion(np.array([v @ jac] + [rows[k][0] for k in on]),
+                                np.array([float(v @ v)] + [rows[k][1] for k in on]),
+                                nproj, dq0, damping, v_floor, z_max, vmax)
     return z
 
 

@@ -237,9 +237,10 @@ def _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max, vmax):
 def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max, vmax):
     """z_o of (17) for the closest point (an equality row, the paper's (10)) with the
     other links' rows as inequalities vj_k·θ̇ ≥ vv_k ("move away at least this fast"),
-    by an active set: a row is added (as an equality) when the solution so far violates
-    it, and the stack is solved again (``_stacked``); at most nx passes. A row that is
-    met is left out, so with one link near this is exactly ``_reduced``."""
+    by a primal active set on the damped stack (``_stacked``): per pass, an active row
+    that the solution more than meets (its multiplier is negative: it holds the link
+    back) leaves, else the inactive row short by the most [m/s] joins; at most 2 nx + 1
+    passes. With every row met this is exactly ``_reduced``."""
     z = _reduced(vj_o, vv_o, nproj, dq0, damping, v_floor, z_max, vmax)
     if nx == 0:
         return z
@@ -248,24 +249,31 @@ def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max, 
     vv = np.zeros(nx + 1)
     vj[0] = vj_o
     vv[0] = vv_o
-    m = 1
-    for _ in range(nx):
+    for _ in range(2 * nx + 1):
         dq = dq0 + _matvec7(nproj, z)
-        added = False
+        k_add, short = -1, 0.0
+        k_drop, over = -1, 0.0
         for k in range(nx):
-            if act[k]:
-                continue
             ach = 0.0
             for j in range(N_JOINTS):
                 ach += ex_vj[k, j] * dq[j]
-            if ach < ex_vv[k]:
-                act[k] = True
+            g = (ach - ex_vv[k]) / math.sqrt(ex_vv[k])  # [m/s] beyond the asked speed along the normal
+            if act[k] and g > over:
+                k_drop, over = k, g
+            elif not act[k] and -g > short:
+                k_add, short = k, -g
+        if k_drop >= 0:
+            act[k_drop] = False
+        elif k_add >= 0:
+            act[k_add] = True
+        else:
+            break
+        m = 1
+        for k in range(nx):
+            if act[k]:
                 vj[m] = ex_vj[k]
                 vv[m] = ex_vv[k]
                 m += 1
-                added = True
-        if not added:
-            break
         z = _stacked(vj, vv, m, nproj, dq0, damping, v_floor, z_max, vmax)
     return z
 

@@ -337,6 +337,41 @@ def test_other_link_rows_are_inequalities_met_by_the_active_set(kin):
 
 
 
+def test_active_set_keeps_no_row_that_holds_its_link_back(kin):
+    """A row the single-row (17) violates may be met once another row joined; as an
+    equality it would then hold its link back to exactly its asked speed (a negative
+    multiplier), and whether it joined flipped with the order rows were checked: in the
+    C3 capsule sweep case (Kinect) a 3 mm/s row leaving the set stepped θ̇_d by
+    0.9 rad/s and the dynamic level left its envelope (17 violations). The result is
+    the fixed point of the penalty form: z is the stack of exactly the rows it leaves
+    short (g < 0), every other row is met, at default damping; compiled = numpy."""
+    from slave.kinematic_controller import avoidance_null_motion, stacked_null_motion
+    rng = np.random.default_rng(11)
+    p = KinematicParams()
+    vmax = p.velocity_fraction * VELOCITY_LIMITS
+    n_multi = 0
+    for _ in range(200):
+        v, jm, extra, nproj, dq0 = _rows(kin, rng, 3)
+        extra = [(0.3 * vk, jk) for vk, jk in extra]  # weaker rows than the closest point's: more are met
+        z = avoidance_null_motion(v, jm, extra, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
+        dq = dq0 + nproj @ z
+        g = np.array([float(vk @ jk @ dq) - float(vk @ vk) for vk, jk in extra])
+        short = [k for k in range(len(extra)) if g[k] < 0.0]
+        n_multi += len(short) >= 1 and len(short) < len(extra)
+        vjs = np.array([v @ jm] + [extra[k][0] @ extra[k][1] for k in short])
+        vvs = np.array([float(v @ v)] + [float(extra[k][0] @ extra[k][0]) for k in short])
+        z_fix = (stacked_null_motion(vjs, vvs, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
+                 if short else reduced_null_motion(v, jm, nproj, dq0, p.row_damping, p.row_velocity_floor,
+                                                   p.row_z_max, vmax))
+        assert np.abs(z - z_fix).max() < 1e-9, (g, short)
+        vj_x = np.array([vk @ jk for vk, jk in extra])
+        vv_x = np.array([float(vk @ vk) for vk, _ in extra])
+        zk = kk._avoid_z(v @ jm, float(v @ v), vj_x, vv_x, len(extra), nproj, dq0, p.row_damping,
+                         p.row_velocity_floor, p.row_z_max, vmax)
+        assert np.abs(zk - z).max() < 1e-12
+    assert n_multi >= 10, n_multi  # cases where some, not all, rows were needed
+
+
 def test_poorly_placed_row_asks_at_most_row_z_max(kin):
     """A point the null space hardly moves along v (|vᵀJN| ~ 1e-3 |v| m/rad, far below
     row_damping): (17) alone would answer with |z| up to |v|/(2 row_damping) = 15 rad/s at

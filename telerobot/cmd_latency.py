@@ -14,7 +14,9 @@ Sweep a one-way delay on master->slave (master/command) and on perception->slave
 (50 ms +- 20 ms) and loss (50 ms, 20 %) cases, and write DIR/latency.md (table),
 DIR/latency.json and DIR/latency.png (EE tracking error, true minimum distance, contacts
 and measured latency against the injected delay), naming the first delay at which
-collision avoidance fails (contacts > 0, or minimum distance < d_c).
+collision avoidance fails (contacts > 0, or minimum distance < d_c). The sweep starts
+with a 20 s loopback probe (as --probe; --no-probe skips it) so the report also gives the
+one-way latency measured over Zenoh with nothing injected.
 
 Default: in-process, simulated time (deterministic, as fast as the CPU allows).
 --realtime: the slave and perception as their own processes over Zenoh on loopback,
@@ -50,6 +52,9 @@ def register(subparsers) -> None:
     p.add_argument("--topics", default=",".join(TOPICS), metavar="TOPIC,...",
                    help=f"topics to delay (default {','.join(TOPICS)})")
     p.add_argument("--no-extra", action="store_true", help="skip the jitter and loss cases")
+    p.add_argument("--no-probe", action="store_true",
+                   help="skip the loopback probe the sweep starts with (20 s: the measured one-way latency "
+                        "with nothing injected, in the report)")
     p.add_argument("--duration", metavar="S", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--realtime", action="store_true", help="run distributed processes over Zenoh in real time")
     p.add_argument("--recording", metavar="FILE", default=None, help="print latency_stats of FILE and exit")
@@ -66,7 +71,7 @@ def register(subparsers) -> None:
     p.add_argument("--switch-interval-ms", type=float, default=None, metavar="MS",
                    help="with --probe: the receiver's GIL switch interval (default: the real-time 0.5 ms; "
                         "5 = CPython's default)")
-    p.add_argument("--probe-n", type=int, default=2000, metavar="N", help="with --probe: messages (default 2000)")
+    p.add_argument("--probe-n", type=int, default=2000, metavar="N", help="messages of the loopback probe (default 2000, at 100 Hz)")
     p.set_defaults(func=run)
 
 
@@ -83,6 +88,8 @@ def run(args) -> int:
                   f"max {s['max_ms']:8.3f} ms")
         return 0
     stamp = time.strftime('%Y%m%d-%H%M%S')
+    if args.probe_n < 1:
+        raise ConfigError(f"--probe-n must be >= 1, got {args.probe_n}")
     if args.probe:
         if args.probe_n < 1 or args.busy_us < 0 or not (args.switch_interval_ms is None or args.switch_interval_ms > 0):
             raise ConfigError("--probe-n must be >= 1, --busy-us >= 0 and --switch-interval-ms > 0")
@@ -121,8 +128,13 @@ def run(args) -> int:
     def progress(i: int, n: int, case) -> None:
         print(f"[{i + 1}/{n}] {case.label}", file=sys.stderr, flush=True)
 
+    probe = None
+    if not args.no_probe:  # first, while nothing else of ours loads the machine
+        print("loopback probe (nothing injected, 20 s) ...", file=sys.stderr, flush=True)
+        out.mkdir(parents=True, exist_ok=True)
+        probe = latency.probe_loopback(out / "probe.mcap", n=args.probe_n)
     rows = latency.sweep(sc, cases, out, realtime=args.realtime, progress=progress)
-    md = latency.write_report(rows, out, scenario_name=sc.name, realtime=args.realtime)
+    md = latency.write_report(rows, out, scenario_name=sc.name, realtime=args.realtime, probe=probe)
     print(md.read_text())
     print(json.dumps(latency.failure_delays(rows)))
     print(f"wrote {md}, {out / 'latency.json'}, {out / 'latency.png'}")

@@ -270,7 +270,10 @@ def _f(v, scale=1.0, fmt="{:.1f}") -> str:
         return "–"
     return fmt.format(v * scale)
 
-def write_report(rows: list[dict], out_dir: str | os.PathLike, *, scenario_name: str, realtime: bool) -> Path:
+def write_report(rows: list[dict], out_dir: str | os.PathLike, *, scenario_name: str, realtime: bool,
+                 probe: dict | None = None) -> Path:
+    """latency.md, latency.json and latency.png of a sweep; ``probe`` (``probe_loopback``'s
+    result) adds the measured loopback one-way latency with nothing injected."""
     out = Path(out_dir)
     fails = failure_delays(rows)
     lines = [f"# Injected delay sweep: {scenario_name} ({'real time, Zenoh loopback' if realtime else 'in-process, simulated time'})",
@@ -301,10 +304,22 @@ def write_report(rows: list[dict], out_dir: str | os.PathLike, *, scenario_name:
                      f"{'%g ms' % f['first_contact_ms'] if f['first_contact_ms'] is not None else 'none up to the largest delay'}; "
                      f"first min distance < d_c at "
                      f"{'%g ms' % f['first_below_d_c_ms'] if f['first_below_d_c_ms'] is not None else 'none up to the largest delay'}")
+    if probe is not None:
+        lines += ["", "Loopback one-way latency with nothing injected (a probe of "
+                  f"{probe['n']} master/command at 100 Hz between two processes over Zenoh on 127.0.0.1, "
+                  "stamp_ns to the receiver's callback; `telerobot latency --probe`): "
+                  f"p50 {probe['p50_ms']:.3f} ms, p99 {probe['p99_ms']:.3f} ms, max {probe['max_ms']:.3f} ms, "
+                  f"over 1 ms {100 * probe['over_1ms']:.1f} %."]
+        f = probe.get("floor")
+        if f:
+            lines.append(f"Meanwhile a bare process sleeping to 1 ms deadlines woke late by p50 {f['p50_ms']:.3f} ms, "
+                         f"p99 {f['p99_ms']:.3f} ms, max {f['max_ms']:.3f} ms: the machine's scheduling floor, "
+                         "below which no process here can answer.")
     md = out / "latency.md"
     md.write_text("\n".join(lines) + "\n")
     (out / "latency.json").write_text(json.dumps({"scenario": scenario_name, "realtime": realtime, "rows": rows,
-                                                  "failure": fails}, indent=2, default=str))
+                                                  "failure": fails, "loopback_probe": probe},
+                                                 indent=2, default=str))
     try:
         _plot(rows, out / "latency.png")
     except ImportError:

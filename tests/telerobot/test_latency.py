@@ -55,7 +55,7 @@ def test_report_files(small_sweep, tmp_path):
     assert f["master/command"]["first_contact_ms"] in (None, 0.0, 50.0)
 
 
-def test_loopback_probe(tmp_path):
+def test_loopback_probe(tmp_path, small_sweep):
     s = probe_loopback(tmp_path / "probe.mcap", n=500, rate_hz=200.0)
     f = s["floor"]
     print(f"loopback one-way latency: p50 {s['p50_ms']:.3f} ms, p99 {s['p99_ms']:.3f} ms, max {s['max_ms']:.3f} ms; "
@@ -65,6 +65,11 @@ def test_loopback_probe(tmp_path):
     assert math.isfinite(s["p99_ms"]) and 0.0 <= s["over_1ms"] <= 1.0
     # the floor process slept to one 1 ms deadline per ms of the probe (2.5 s)
     assert f["n"] == 2500 and f["p50_ms"] >= 0.0 and 0.0 <= f["over_5ms"] <= f["over_1ms"] <= 1.0
+    # the sweep's report carries the measured loopback latency at 0 ms injected
+    _, sc, rows = small_sweep
+    md = write_report(rows, tmp_path, scenario_name=sc.name, realtime=False, probe=s).read_text()
+    assert f"p99 {s['p99_ms']:.3f} ms" in md and f"p99 {f['p99_ms']:.3f} ms" in md
+    assert json.loads((tmp_path / "latency.json").read_text())["loopback_probe"]["n"] == 500
 
 
 def test_loopback_probe_with_a_busy_receiver_restores_the_switch_interval(tmp_path):

@@ -115,7 +115,7 @@ from common.robot_model import (ARM_LINKS, JOINT_LOWER, JOINT_UPPER, NATURAL_POS
                                 VELOCITY_LIMITS, capsules)
 from slave.approach import ObstacleVelocity, near_gate
 from slave.joint_clamping import clamped_solve
-from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, tick
+from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, avoiding_speed, tick
 from slave.parallel_system import JointLimits, ParallelSystem
 from slave.pinv import damped_pinv_auto
 
@@ -321,15 +321,6 @@ def blend_alpha(d: float, d_o: float, d_r: float) -> float:
     if d <= d_r:
         return 1.0
     return (d_o - d) / (d_o - d_r)
-
-
-def avoiding_speed(d: float, d_o: float, d_c: float, v_max: float) -> float:
-    """|ẋ_o| of (8): 0 at d ≥ d_o, v_max at d ≤ d_c, γ(d) v_max between."""
-    if d >= d_o:
-        return 0.0
-    if d <= d_c:
-        return v_max
-    return v_max * (d_o - d) / (d_o - d_c)
 
 
 def arm_radii(arm: str = "right") -> np.ndarray:

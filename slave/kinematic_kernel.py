@@ -6,8 +6,8 @@ goes through ``ArmKinematics.point_jacobian`` and ``slave.pinv``); the tests che
 agree. It exists because at 3×7 sizes every numpy call costs ~1 µs of dispatch, and a
 tick needs ~100 of them: the numpy path takes ~150 µs here, this one ~35 µs (both with FK + Jacobians).
 
-Jacobians: the world spatial Jacobian J6 (Pinocchio's convention) (rows 0..2 the linear velocity of the
-point at the world origin, 3..5 the angular velocity) gives the velocity of any world
+Jacobians: the world spatial Jacobian J6, in Pinocchio's convention (rows 0..2 the linear
+velocity of the point at the world origin, 3..5 the angular velocity), gives the velocity of any world
 point p on the link after joint k−1 as column j < k: J6[0:3, j] + J6[3:6, j] × p (the
 same formula as ``ArmKinematics.point_jacobian``), zero for j ≥ k.
 """
@@ -279,8 +279,9 @@ def _avoid_z(vj_o, vv_o, ex_vj, ex_vv, nx, nproj, dq0, damping, v_floor, z_max, 
 
 
 @njit(cache=True)
-def avoid_speed(d, d_o, d_c, v_max):
-    """|ẋ_o| of (8): 0 at d ≥ d_o, v_max at d ≤ d_c, linear between."""
+def avoiding_speed(d, d_o, d_c, v_max):
+    """|ẋ_o| of (8) [m/s]: 0 at d ≥ d_o, v_max at d ≤ d_c, γ(d) v_max (linear) between.
+    Compiled so ``extra_rows`` can call it; the controller calls the same function."""
     if d >= d_o:
         return 0.0
     if d <= d_c:
@@ -322,7 +323,7 @@ def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max):
             nrm = math.sqrt(diff[0] ** 2 + diff[1] ** 2 + diff[2] ** 2)
             if nrm < 1e-9:
                 continue
-            sp = w * beta * avoid_speed(max(nrm - radii[j], d), d_o, d_c, v_max)
+            sp = w * beta * avoiding_speed(max(nrm - radii[j], d), d_o, d_c, v_max)
             if sp > best:
                 best = sp
                 bp = p

@@ -15,7 +15,7 @@ Sweep a one-way delay on master->slave (master/command) and on perception->slave
 DIR/latency.json and DIR/latency.png (EE tracking error, true minimum distance, contacts
 and measured latency against the injected delay), naming the first delay at which
 collision avoidance fails (contacts > 0, or minimum distance < d_c). The sweep starts
-with a 20 s loopback probe (as --probe; --no-probe skips it) so the report also gives the
+with a loopback probe (as --probe, 20 s by default; --no-probe skips it) so the report also gives the
 one-way latency measured over Zenoh with nothing injected.
 
 Default: in-process, simulated time (deterministic, as fast as the CPU allows).
@@ -53,7 +53,7 @@ def register(subparsers) -> None:
                    help=f"topics to delay (default {','.join(TOPICS)})")
     p.add_argument("--no-extra", action="store_true", help="skip the jitter and loss cases")
     p.add_argument("--no-probe", action="store_true",
-                   help="skip the loopback probe the sweep starts with (20 s: the measured one-way latency "
+                   help="skip the loopback probe the sweep starts with (--probe-n messages at 100 Hz: the measured one-way latency "
                         "with nothing injected, in the report)")
     p.add_argument("--duration", metavar="S", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--realtime", action="store_true", help="run distributed processes over Zenoh in real time")
@@ -91,8 +91,8 @@ def run(args) -> int:
     if args.probe_n < 1:
         raise ConfigError(f"--probe-n must be >= 1, got {args.probe_n}")
     if args.probe:
-        if args.probe_n < 1 or args.busy_us < 0 or not (args.switch_interval_ms is None or args.switch_interval_ms > 0):
-            raise ConfigError("--probe-n must be >= 1, --busy-us >= 0 and --switch-interval-ms > 0")
+        if args.busy_us < 0 or not (args.switch_interval_ms is None or args.switch_interval_ms > 0):
+            raise ConfigError("--busy-us must be >= 0 and --switch-interval-ms > 0")
         probe_dir = Path(args.out) if args.out else Path("recordings") / f"latency-probe-{stamp}"
         probe_dir.mkdir(parents=True, exist_ok=True)
         s = latency.probe_loopback(probe_dir / "probe.mcap", n=args.probe_n, rt_priority=args.rt_priority,
@@ -130,7 +130,7 @@ def run(args) -> int:
 
     probe = None
     if not args.no_probe:  # first, while nothing else of ours loads the machine
-        print("loopback probe (nothing injected, 20 s) ...", file=sys.stderr, flush=True)
+        print(f"loopback probe (nothing injected, {args.probe_n / 100:g} s) ...", file=sys.stderr, flush=True)
         out.mkdir(parents=True, exist_ok=True)
         probe = latency.probe_loopback(out / "probe.mcap", n=args.probe_n)
     rows = latency.sweep(sc, cases, out, realtime=args.realtime, progress=progress)

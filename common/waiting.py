@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import socket
+import subprocess
 import time
 from typing import Callable, Iterable
 
@@ -36,7 +37,7 @@ def stop_process(proc, sig: int = signal.SIGTERM, timeout_s: float = 30.0, log_p
     proc.send_signal(sig)
     try:
         return proc.wait(timeout=timeout_s)
-    except Exception:  # subprocess.TimeoutExpired
+    except subprocess.TimeoutExpired:
         proc.send_signal(signal.SIGUSR1)
         time.sleep(1.0)
         proc.kill()

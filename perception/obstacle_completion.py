@@ -277,15 +277,17 @@ def _ransac_plane(P, rng, tol, n_hyp, normal_perp=None, select_tol=None):
         return None
     # refine on the inliers (least-squares plane; with the constraint, the normal that
     # minimises the residual among those perpendicular to normal_perp)
-    X = Q - Q.mean(axis=0)
+    c = Q.mean(axis=0)
+    X = Q - c
     if normal_perp is None:
         _, _, Vt = np.linalg.svd(X, full_matrices=False)
         nb_ = Vt[2]
     else:
         e1, e2 = _perp_basis(normal_perp)
-        w, V = np.linalg.eigh(np.cov(np.column_stack([X @ e1, X @ e2]).T))
+        _, V = np.linalg.eigh(np.cov(np.column_stack([X @ e1, X @ e2]).T))
         nb_ = V[0, 0] * e1 + V[1, 0] * e2
-    return nb_, float(Q.mean(axis=0) @ nb_), np.abs(P @ nb_ - Q.mean(axis=0) @ nb_) < tol
+    off = float(c @ nb_)
+    return nb_, off, np.abs(P @ nb_ - off) < tol
 
 
 def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
@@ -576,7 +578,7 @@ class ObstacleCompleter:
         m = P.mean(axis=0)
         view = m - cam_origin
         view /= np.linalg.norm(view)
-        sig = max(cfg.noise_floor, self._noise(float(np.linalg.norm(m - cam_origin))))
+        sig = float(self.noise_sigma(np.linalg.norm(m - cam_origin)))
         sub = P if P.shape[0] <= cfg.fit_points else P[:: int(np.ceil(P.shape[0] / cfg.fit_points))]
         cands = []  # (rms, kind, model points, radii, check samples)
         if P.shape[0] >= cfg.min_fit_points:

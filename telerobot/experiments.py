@@ -64,6 +64,7 @@ class Experiment:
     quick_s: float  # duration with --quick [s]
     overrides: tuple[str, ...] = ()  # fixed extra overrides of this experiment
     figures: tuple[str, ...] = ()  # figures to embed (file names in the run folders)
+    note: str = ""  # why a row may not go the paper's way in this plant, shown under Measured
 
 
 # shared by the experiments that compare the same method on different set-ups
@@ -98,7 +99,17 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "On the line P1 → P2, without the error transformation the overshoot is 'much larger' and the "
         "settling time 'much longer'; with it the joint error 'never exceeds the performance requirement' "
         "ρ(t) (δ = 1, ρ0 = 0.15, ρ∞ = 0.02, p = 1.5) during the transient (Fig. 16 b, d).",
-        quick_s=4.0, figures=("envelope.png",)),
+        quick_s=4.0, figures=("envelope.png",),
+        note="The weights start at zero (M̂ = 0), so without the transformation each joint is a PD "
+        "loop ë + (k2/M)ė + (k1 k2/M)e = −θ̈_d with damping ratio ζ_i = ½√(k2_i/(M_ii k1)): "
+        "0.98–2.2 at B's start posture with the default gains (M_ii from Pinocchio; a test keeps "
+        "this true), i.e. critically damped or overdamped, so its error cannot swing past zero "
+        "(at ζ = 0.98 by 10⁻⁶ of e(0)). The transformation adds a faster position loop (≈ 2k1 + p) "
+        "and the barrier term k_η Ṗη/ρ of (36), a stiffness ≈ 4k_η/ρ² that grows as ρ shrinks; "
+        "that loop is underdamped and may swing past zero, within δρ (Lemma 2). The overshoot of "
+        "the paper's baseline on the real Baxter needs what this plant does not have (an "
+        "unmodelled load, less damping, actuator dynamics); B-payload is the comparison where the "
+        "plain loop meets an unmodelled load."),
     Experiment(
         "B-payload", "B", "Tracking with an unknown 1.3 kg payload and no neural learning",
         "tracking", "controller.error_transform", "error transformation", "transform",
@@ -580,6 +591,8 @@ def render_markdown(res: SuiteResult) -> str:
                    + (f", with {', '.join(f'`{o}`' for o in e.overrides)}" if e.overrides else "") + ".")
         out += ["", f"**Paper:** {e.claim}", "",
                 f"**Measured:** {_measured(erows)} {verdict(erows)}", ""]
+        if e.note:
+            out += [f"**Why:** {e.note}", ""]
         for fig in e.figures:
             cells = []
             for s, label in ((on, "with"), (off, "without")):
@@ -614,7 +627,7 @@ def results_json(res: SuiteResult) -> dict:
         "quick": cfg.quick, "only": list(cfg.only), "jobs": cfg.jobs, "overrides": list(cfg.overrides),
         "interrupted": res.interrupted, "wall_s": res.wall_s,
         "experiments": [{"id": e.id, "title": e.title, "scenario": e.scenario, "switch": e.switch,
-                         "method": e.method, "claim": e.claim,
+                         "method": e.method, "claim": e.claim, "note": e.note,
                          "duration_s": e.quick_s if cfg.quick else None} for e in res.experiments],
         "rows": [asdict(r) for r in res.rows],
         "runs": runs,

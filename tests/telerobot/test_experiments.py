@@ -73,6 +73,29 @@ def _exp(eid: str) -> ex.Experiment:
     return next(e for e in ex.EXPERIMENTS if e.id == eid)
 
 
+def test_B_note_holds_the_baseline_is_not_underdamped_at_the_start():
+    """The B note's claim: with M̂ = 0 the baseline PD loop has ζ_i = ½√(k2_i/(M_ii k1))
+    ≥ 0.98 at the tracking scenario's start posture with the default gains."""
+    import numpy as np
+    import pinocchio as pin
+    from common import scenario
+    from common.kinematics import ArmKinematics
+    from slave.dynamic_controller import DynamicParams
+
+    assert "ζ_i" in _exp("B").note
+    kin = ArmKinematics("right")
+    model = kin.model
+    q = pin.neutral(model)
+    ids = [model.getJointId(n) for n in kin.joint_names]
+    for i, qi in zip(ids, scenario.load("tracking", []).section("sim")["initial_q"]):
+        q[model.joints[i].idx_q] = qi
+    m = pin.crba(model, model.createData(), q)
+    m_ii = np.array([m[model.joints[i].idx_v, model.joints[i].idx_v] for i in ids])
+    p = DynamicParams()
+    zeta = 0.5 * np.sqrt(np.asarray(p.k2, dtype=float) / (m_ii * float(p.k1)))
+    assert zeta.min() >= 0.98 - 5e-3 and zeta.max() <= 2.2 + 5e-2, zeta
+
+
 def test_rows_for_A_ratio_and_falls():
     on_m = {"cycle_rms_rad": [0.004, 0.002, 0.0015, 0.001]}
     off_m = {"cycle_rms_rad": [0.010, 0.0064, 0.0065, 0.0064]}

@@ -17,6 +17,13 @@ an edge or a thin part the next-nearest points step away by the pixel pitch (1-2
 1.5-3 m) and their mean lifted d by up to that - and p_co is moved along the p_cr -> p_co
 direction to match it. Samples of a
 fitted obstacle model (``exact``) are noise-free and taken as they are.
+
+Fitted boxes are not sampled: the distance from each arm segment to a solid box is
+computed in closed form (``segment_box_distance``), exact to rounding (~1e-12 m) and at
+a cost independent of the box size. Sampling the surface at a fixed pitch made a frame
+with a table- or wall-sized box take 20-200 ms (tens of thousands of samples x 7
+segments x 2 arms), and a grid of samples overestimates d by up to ~pitch^2 / (4 d)
+over a face.
 """
 from __future__ import annotations
 
@@ -32,6 +39,7 @@ from perception.self_identification import _seg_dist
 log = logging.getLogger(__name__)
 
 N_SEGMENTS = 7
+TIE_TOL = 1e-9  # [m] box distances of two segments this close are a tie (lower link kept)
 
 
 @dataclass(frozen=True)
@@ -80,6 +88,103 @@ def arm_distances(pts, prad, J, R, dist, seg, tpar):
         tpar[n] = bt
 
 
+@nb.njit(cache=True)
+def _box_sqdist(x0, a, h, t):
+    """Squared distance to the box |x_k| <= h_k of the point x0 + t a (box frame)."""
+    f = 0.0
+    for k in range(3):
+        e = abs(x0[k] + t * a[k]) - h[k]
+        if e > 0.0:
+            f += e * e
+    return f
+
+
+@nb.njit(cache=True)
+def segment_box_distance(p, q, centre, R, h):
+    """Distance [m] from segment p-q to the solid box (``centre``, axes = columns of
+    ``R``, half-sizes ``h``), the segment parameter t in [0, 1] of the closest segment
+    point and the closest box point (0 and a point inside when they intersect).
+
+    In the box frame the squared distance of x(t) = x0 + t a is the sum over the axes
+    of max(|x_k(t)| - h_k, 0)^2: convex and piecewise quadratic in t, with breakpoints
+    where x_k(t) = +-h_k. On each piece the quadratic is minimised in closed form, so
+    the minimum is exact (up to rounding), not a search."""
+    x0 = np.empty(3)
+    a = np.empty(3)
+    for k in range(3):
+        x0[k] = ((p[0] - centre[0]) * R[0, k] + (p[1] - centre[1]) * R[1, k]
+                 + (p[2] - centre[2]) * R[2, k])
+        a[k] = (q[0] - p[0]) * R[0, k] + (q[1] - p[1]) * R[1, k] + (q[2] - p[2]) * R[2, k]
+    br = np.empty(8)
+    br[0] = 0.0
+    br[1] = 1.0
+    nb_ = 2
+    for k in range(3):
+        if a[k] != 0.0:
+            for sg in (-1.0, 1.0):
+                t = (sg * h[k] - x0[k]) / a[k]
+                if 0.0 < t < 1.0:
+                    br[nb_] = t
+                    nb_ += 1
+    br = np.sort(br[:nb_])
+    best_f = _box_sqdist(x0, a, h, 0.0)
+    best_t = 0.0
+    for i in range(nb_ - 1):
+        tl = br[i]
+        tr = br[i + 1]
+        if tr <= tl:
+            continue
+        tm = 0.5 * (tl + tr)
+        num = 0.0
+        den = 0.0
+        for k in range(3):
+            x = x0[k] + tm * a[k]
+            if x > h[k]:
+                num += a[k] * (x0[k] - h[k])
+                den += a[k] * a[k]
+            elif x < -h[k]:
+                num += a[k] * (x0[k] + h[k])
+                den += a[k] * a[k]
+        t = tl
+        if den > 0.0:
+            t = min(tr, max(tl, -num / den))
+        f = _box_sqdist(x0, a, h, t)
+        if f < best_f:
+            best_f = f
+            best_t = t
+    f1 = _box_sqdist(x0, a, h, 1.0)
+    if f1 < best_f:
+        best_f = f1
+        best_t = 1.0
+    c = np.empty(3)
+    for k in range(3):
+        c[k] = min(h[k], max(-h[k], x0[k] + best_t * a[k]))
+    out = np.empty(3)
+    for r in range(3):
+        out[r] = centre[r] + R[r, 0] * c[0] + R[r, 1] * c[1] + R[r, 2] * c[2]
+    return np.sqrt(best_f), best_t, out
+
+
+@nb.njit(cache=True)
+def arm_box_distances(centres, rots, halves, J, R, dist, seg, tpar, closest):
+    """For each box: surface distance to the arm (capsule radius subtracted), the
+    segment index (0-based), the segment parameter and the closest box point. A later
+    segment must be nearer by more than ``TIE_TOL`` (1e-9 m): two links of one radius
+    meeting at a joint tie when the joint is nearest, and the tie goes to the lower link
+    (as the argmin of the ground truth's per-link distances), not to rounding."""
+    for n in range(centres.shape[0]):
+        best = np.inf
+        for k in range(J.shape[0] - 1):
+            d, t, c = segment_box_distance(J[k], J[k + 1], centres[n], rots[n], halves[n])
+            d -= R[k]
+            if d < best - TIE_TOL:
+                best = d
+                seg[n] = k
+                tpar[n] = t
+                closest[n] = c
+        dist[n] = best
+
+
 class CollisionPointFinder:
     """Per-arm closest-pair search over obstacle points."""
 
@@ -93,48 +198,71 @@ class CollisionPointFinder:
     def find(self, obstacle_points: np.ndarray, joint_points: np.ndarray,
              radii: np.ndarray, point_radii: np.ndarray | None = None,
              exact: np.ndarray | None = None,
-             point_sigma: np.ndarray | None = None) -> ArmCollisionEstimate:
+             point_sigma: np.ndarray | None = None,
+             boxes: tuple | None = None) -> ArmCollisionEstimate:
         """``obstacle_points`` (M, 3) [m] (optionally spheres of ``point_radii`` (M,)
         [m], for fitted obstacle models; ``exact`` (M,) marks such noise-free model
         samples), ``joint_points`` (8, 3) [m], arm ``radii`` (7,) [m]; ``point_sigma``
-        (M,) [m] the expected depth noise of each point (None: no noise band)."""
+        (M,) [m] the expected depth noise of each point (None: no noise band);
+        ``boxes`` fitted solid boxes (centres (B, 3) [m], axes (B, 3, 3) as columns,
+        half-sizes (B, 3) [m]), exact models like the ``exact`` samples."""
         J = np.ascontiguousarray(joint_points, dtype=np.float64)
         R = np.ascontiguousarray(radii, dtype=np.float64)
         if J.shape != (N_SEGMENTS + 1, 3) or R.shape != (N_SEGMENTS,):
             raise ValueError(f"joint_points must be (8, 3) and radii (7,), got {J.shape}, {R.shape}")
         m = obstacle_points.shape[0]
-        if m == 0:
+        nbox = 0 if boxes is None else int(np.shape(boxes[0])[0])
+        if m == 0 and nbox == 0:
             return self.none()
-        P = np.ascontiguousarray(obstacle_points, dtype=np.float64)
-        prad = (np.zeros(m) if point_radii is None
-                else np.ascontiguousarray(point_radii, dtype=np.float64))
-        dist = np.empty(m)
-        seg = np.empty(m, np.int64)
-        tpar = np.empty(m)
-        arm_distances(P, prad, J, R, dist, seg, tpar)
-        i = int(np.argmin(dist))
-        if exact is not None and exact[i]:
-            d = float(max(0.0, dist[i]))
+        if m:
+            P = np.ascontiguousarray(obstacle_points, dtype=np.float64)
+            prad = (np.zeros(m) if point_radii is None
+                    else np.ascontiguousarray(point_radii, dtype=np.float64))
+            dist = np.empty(m)
+            seg = np.empty(m, np.int64)
+            tpar = np.empty(m)
+            arm_distances(P, prad, J, R, dist, seg, tpar)
+            i = int(np.argmin(dist))
+        if nbox:
+            bd = np.empty(nbox)
+            bseg = np.empty(nbox, np.int64)
+            bt = np.empty(nbox)
+            bq = np.empty((nbox, 3))
+            arm_box_distances(*(np.ascontiguousarray(b, dtype=np.float64) for b in boxes),
+                              J, R, bd, bseg, bt, bq)
+            b = int(np.argmin(bd))
+        if nbox and (m == 0 or bd[b] <= dist[i]):
+            # a fitted box is nearest: an exact model
+            d = float(max(0.0, bd[b]))
+            s, t, q = int(bseg[b]), float(bt[b]), bq[b]
         else:
-            # measured points: mean of the k nearest measured ones (noise de-biasing)
-            meas = np.flatnonzero(~exact) if exact is not None else np.arange(m)
-            k = min(self.config.k_nearest, meas.size)
-            dm = dist[meas]
-            near = np.argpartition(dm, k - 1)[:k] if k < meas.size else np.arange(meas.size)
-            if point_sigma is not None and self.config.noise_band > 0.0:
-                # the k nearest of a face turned to the arm differ by noise; those of an
-                # edge or a thin part coming towards the arm step away by the pixel
-                # pitch (1-2 cm at 1.5-3 m) and would lift d by it: average only those
-                # within the noise band of the nearest
-                j = near[np.argmin(dm[near])]
-                band = self.config.noise_band * float(point_sigma[meas[j]])
-                near = near[dm[near] <= dm[j] + band]
-            d = float(max(0.0, np.mean(dm[near])))
-        s = int(seg[i])
-        axis_pt = J[s] + tpar[i] * (J[s + 1] - J[s])
-        v = P[i] - axis_pt
+            s, t, q = int(seg[i]), float(tpar[i]), P[i]
+            if exact is not None and exact[i]:
+                d = float(max(0.0, dist[i]))
+            else:
+                d = self._measured_distance(dist, exact, point_sigma)
+        axis_pt = J[s] + t * (J[s + 1] - J[s])
+        v = q - axis_pt
         nv = np.linalg.norm(v)
         n = v / nv if nv > 1e-12 else np.array([0.0, 0.0, 1.0])
         p_cr = axis_pt + R[s] * n
         p_co = p_cr + d * n
         return ArmCollisionEstimate(p_cr, p_co, d, s + 1, True)
+
+    def _measured_distance(self, dist, exact, point_sigma) -> float:
+        """d from the measured points' surface distances ``dist``: the mean of the k
+        nearest (noise de-biasing), of those within the noise band of the nearest."""
+        m = dist.shape[0]
+        meas = np.flatnonzero(~exact) if exact is not None else np.arange(m)
+        k = min(self.config.k_nearest, meas.size)
+        dm = dist[meas]
+        near = np.argpartition(dm, k - 1)[:k] if k < meas.size else np.arange(meas.size)
+        if point_sigma is not None and self.config.noise_band > 0.0:
+            # the k nearest of a face turned to the arm differ by noise; those of an
+            # edge or a thin part coming towards the arm step away by the pixel
+            # pitch (1-2 cm at 1.5-3 m) and would lift d by it: average only those
+            # within the noise band of the nearest
+            j = near[np.argmin(dm[near])]
+            band = self.config.noise_band * float(point_sigma[meas[j]])
+            near = near[dm[near] <= dm[j] + band]
+        return float(max(0.0, np.mean(dm[near])))

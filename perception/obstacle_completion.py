@@ -12,8 +12,13 @@ matters for the arm-obstacle distance d:
    planes and along a face normal by what the other faces span) - and the best
    model that (a) explains the points to within the sensor noise and (b) is consistent
    with the free space the camera sees (the model must not cover pixels where the
-   camera sees *past* it) is used as the obstacle: its noise-free surface/axis samples
-   join the measured points. A box seen by a single face has an unobserved depth: the
+   camera sees *past* it) is used as the obstacle: a sphere's/capsule's noise-free axis
+   samples join the measured points, a box is passed on as the solid itself (collision
+   points measure the distance to it in closed form; surface samples at a fixed pitch
+   cost O(area) and made big boxes take 20-200 ms a frame). The free-space check
+   samples the model surface at ``check_spacing``, coarsened on big models to at most
+   ``max_check_samples`` samples (the check is a fraction of samples, so it does not
+   need a fixed pitch; the shipped and swept obstacles stay under the cap). A box seen by a single face has an unobserved depth: the
    prior is the mean visible half-size, shrunk until the box fits the silhouette (an
    oblique box that is thick would show a side face). When no primitive is accepted and
    the silhouette is whole, the visible points are reflected through the rim centre
@@ -53,13 +58,15 @@ class CompletionConfig:
     curved_rms_factor: float = 1.6  # accept a curved fit if RMS < this x expected noise
     noise_floor: float = 0.003  # [m] lower bound of the expected per-point noise
     box_fraction: float = 0.9  # points on <= 3 orthogonal planes for the box model
-    sample_spacing: float = 0.008  # [m] spacing of model surface / axis samples
+    sample_spacing: float = 0.008  # [m] spacing of capsule axis samples; least one-face box depth
     min_fit_points: int = 15  # [points] fewer are too few for a curved-surface or box fit
     min_points: int = 12  # [points] smaller components get no primitive model
     fit_points: int = 400  # [points] subsample for the fits
     max_radius: float = 0.5  # [m] larger fitted radii are flat patches, not curved solids
     sphere_preference: float = 1.15  # sphere kept over capsule unless capsule RMS x this is smaller
     check_spacing: float = 0.012  # [m] surface sample spacing of the free-space check
+    max_check_samples: int = 8000  # [samples] per model checked: above, the spacing grows
+    # (bounds the frame time on table/wall-sized obstacles; a 0.18 m half-size box has ~6000)
     free_tol: float = 0.02  # [m] (at least; 4 sigma when larger) camera sees past a model point
     free_fraction: float = 0.03  # model samples allowed to violate the observed free space
     continuation: float = 0.05  # [m] reach of an unmodelled obstacle behind the robot that cuts it (0: off)
@@ -374,9 +381,19 @@ def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
     return (R @ (0.5 * (lo + hi)), R, 0.5 * (hi - lo)), frac, rms, len(planes)
 
 
+def capped_spacing(area: float, spacing: float, max_samples: int) -> float:
+    """``spacing`` [m], or the larger one that puts about ``max_samples`` samples on a
+    surface of ``area`` [m^2] when ``spacing`` would put more."""
+    return max(spacing, float(np.sqrt(area / max(1, max_samples))))
+
+
 def box_surface_samples(centre: np.ndarray, R: np.ndarray, h: np.ndarray,
-                        spacing: float) -> np.ndarray:
-    """Points on the surface of the box (centre, axes R columns, half-sizes h)."""
+                        spacing: float, max_samples: int | None = None) -> np.ndarray:
+    """Points on the surface of the box (centre, axes R columns, half-sizes h), about
+    ``spacing`` [m] apart (farther when that would give more than ``max_samples``)."""
+    if max_samples is not None:
+        area = 8.0 * (h[0] * h[1] + h[1] * h[2] + h[0] * h[2])
+        spacing = capped_spacing(area, spacing, max_samples)
     out = []
     for ax in range(3):
         o1, o2 = [a for a in range(3) if a != ax]
@@ -420,9 +437,14 @@ def _perp_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, np.cross(u, e1)
 
 
-def capsule_surface_samples(a: np.ndarray, b: np.ndarray, r: float, spacing: float) -> np.ndarray:
+def capsule_surface_samples(a: np.ndarray, b: np.ndarray, r: float, spacing: float,
+                            max_samples: int | None = None) -> np.ndarray:
     """Points on the surface of the sphere-swept segment [a, b] of radius r (a sphere
-    when a == b), about ``spacing`` [m] apart."""
+    when a == b), about ``spacing`` [m] apart (farther when that would give more than
+    ``max_samples``)."""
+    if max_samples is not None:
+        area = 4.0 * np.pi * r * r + 2.0 * np.pi * r * float(np.linalg.norm(b - a))
+        spacing = capped_spacing(area, spacing, max_samples)
     n_sph = max(12, int(np.ceil(4.0 * np.pi * r * r / spacing ** 2)))
     k = np.arange(n_sph) + 0.5
     phi = np.arccos(1.0 - 2.0 * k / n_sph)
@@ -531,23 +553,29 @@ class ObstacleCompleter:
         return np.maximum(self.config.noise_floor, self._noise(np.asarray(z, float)))
 
     def complete(self, point_labels: np.ndarray, pts: np.ndarray, valid: np.ndarray,
-                 zc: np.ndarray, cam_origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Obstacle points, their radii [m] and whether each is a (noise-free) model
-        sample ((M, 3), (M,), (M,) bool): the visible points (radius 0), per completed
-        component its model (capsule/sphere: axis samples with the radius; box: surface
-        samples; rim: the reflected points, which carry the measurement noise and so are
-        not exact, less those the camera sees past). ``zc`` is the camera depth grid [m],
+                 zc: np.ndarray, cam_origin: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
+        """Obstacle points, their radii [m], whether each is a (noise-free) model
+        sample ((M, 3), (M,), (M,) bool) and the fitted boxes: the visible points
+        (radius 0), per completed component its model (capsule/sphere: axis samples
+        with the radius; rim: the reflected points, which carry the measurement noise
+        and so are not exact, less those the camera sees past; box: no samples, the box
+        itself in ``boxes`` = (centres (B, 3) [m], axes (B, 3, 3) as columns, half-sizes
+        (B, 3) [m]), an exact model). ``zc`` is the camera depth grid [m],
         ``cam_origin`` the Kinect position (robot frame). Without a projector the
         free-space check is skipped."""
         cfg = self.config
         visible = pts[point_labels == 2]
         self.last_kinds = []
         pieces = [(visible, np.zeros(visible.shape[0]), False)]
+        boxes = []
         if cfg.enabled and visible.shape[0] > 0:
             comp, n = components(point_labels, pts, valid, cfg.link_distance ** 2)
             for c in range(n):
                 model = self._complete_one(comp, c, pts, valid, zc, cam_origin)
-                if model is not None:
+                if model is not None and model[3] is not None:
+                    boxes.append(model[3])
+                elif model is not None:
                     pieces.append((model[0], model[1], model[2]))
                 if model is None and cfg.continuation > 0.0:
                     F = occluded_continuation(comp, c, point_labels, pts, zc, valid, cam_origin,
@@ -555,9 +583,13 @@ class ObstacleCompleter:
                     if F.shape[0]:
                         pieces.append((F, np.zeros(F.shape[0]), False))
         exact = np.concatenate([np.full(p.shape[0], e) for p, _, e in pieces])
+        box_arrays = (np.array([b[0] for b in boxes]).reshape(-1, 3),
+                      np.array([b[1] for b in boxes]).reshape(-1, 3, 3),
+                      np.array([b[2] for b in boxes]).reshape(-1, 3))
         if len(pieces) == 1:
-            return visible, pieces[0][1], exact
-        return (np.vstack([p for p, _, _ in pieces]), np.concatenate([r for _, r, _ in pieces]), exact)
+            return visible, pieces[0][1], exact, box_arrays
+        return (np.vstack([p for p, _, _ in pieces]), np.concatenate([r for _, r, _ in pieces]),
+                exact, box_arrays)
 
     # -- self-occlusion: solid models ------------------------------------------------------
     def _free_ok(self, S: np.ndarray, zc, valid, sig: float) -> bool:
@@ -587,7 +619,8 @@ class ObstacleCompleter:
             a, b, rc, rms_c = fit_swept_segment(sub, view)
             if rms_s < rms_lim and 0.0 < rs <= cfg.max_radius:
                 cands.append((rms_s, "sphere", cs[None, :], np.array([rs]),
-                              capsule_surface_samples(cs, cs, rs, cfg.check_spacing)))
+                              capsule_surface_samples(cs, cs, rs, cfg.check_spacing,
+                                                      cfg.max_check_samples), None))
             # a capsule only when clearly better than the sphere (a capsule pointing at
             # the camera has the front of a sphere; its length is then unobserved)
             if (rms_c < rms_lim and 0.0 < rc <= cfg.max_radius
@@ -595,7 +628,8 @@ class ObstacleCompleter:
                 k = max(2, int(np.ceil(np.linalg.norm(b - a) / cfg.sample_spacing)) + 1)
                 t = np.linspace(0.0, 1.0, k)[:, None]
                 cands.append((rms_c, "capsule", a + t * (b - a), np.full(k, rc),
-                              capsule_surface_samples(a, b, rc, cfg.check_spacing)))
+                              capsule_surface_samples(a, b, rc, cfg.check_spacing,
+                                                      cfg.max_check_samples), None))
         # a box (9 parameters) from fewer points than a curved fit needs was mostly a
         # noise-shaped guess (spheres, rods seen by 12-14 points at 2.5 m+)
         box, box_frac, box_rms, faces = (fit_box_centre(sub, view, self._rng, cfg.box_tol_sigmas * sig,
@@ -612,20 +646,21 @@ class ObstacleCompleter:
                     h0 = max(cfg.sample_spacing, f * hh[0])
                     hb = np.array([h0, hh[1], hh[2]])
                     cb = face_c + into * h0
-                    if self._free_ok(box_surface_samples(cb, R, hb, cfg.check_spacing), zc, valid, sig):
+                    if self._free_ok(box_surface_samples(cb, R, hb, cfg.check_spacing,
+                                                         cfg.max_check_samples), zc, valid, sig):
                         break
                 centre, hh = cb, hb
-            S = box_surface_samples(centre, R, hh, cfg.sample_spacing)
-            cands.append((box_rms, "box", S, np.zeros(S.shape[0]),
-                          box_surface_samples(centre, R, hh, cfg.check_spacing)))
-        for rms, kind, X, rad, check in sorted(cands, key=lambda x: x[0]):
+            cands.append((box_rms, "box", np.zeros((0, 3)), np.zeros(0),
+                          box_surface_samples(centre, R, hh, cfg.check_spacing,
+                                              cfg.max_check_samples), (centre, R, hh)))
+        for rms, kind, X, rad, check, solid in sorted(cands, key=lambda x: x[0]):
             # the solid must lie behind the visible surface and agree with free space
             if float((check.mean(axis=0) - m) @ view) <= 0.0:
                 continue
             if not self._free_ok(check, zc, valid, sig):
                 continue
             self.last_kinds.append(kind)
-            return X, rad, True
+            return X, rad, True, solid
         if not whole:
             self.last_kinds.append("occluded")
             return None
@@ -642,4 +677,4 @@ class ObstacleCompleter:
             M = M[~free_space_mask(i, j, z, zc, valid, max(cfg.rim_free_min,
                                                            cfg.rim_free_sigmas * sig))]
         # the reflected points carry the measurement noise: not exact model samples
-        return M, np.zeros(M.shape[0]), False
+        return M, np.zeros(M.shape[0]), False, None

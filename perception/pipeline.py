@@ -115,14 +115,15 @@ class FramePipeline:
         K = self.segmenter.state()[2].shape[0]
         sid = self.self_id.identify(pts, valid, sp, K, capsules)
         t3 = time.perf_counter()
-        obs_pts, obs_rad, obs_exact = self.completer.complete(sid.point_labels, pts, valid, z, self._t)
+        obs_pts, obs_rad, obs_exact, obs_boxes = self.completer.complete(
+            sid.point_labels, pts, valid, z, self._t)
         t3b = time.perf_counter()
         # expected depth noise [m] of each obstacle point, at its range from the Kinect
         obs_sig = self.completer.noise_sigma(np.linalg.norm(obs_pts - self._t, axis=1))
         out = {}
         for arm in arms:
             J, R = arm_chain(capsules, arm)
-            out[arm] = self.finder.find(obs_pts, J, R, obs_rad, obs_exact, obs_sig)
+            out[arm] = self.finder.find(obs_pts, J, R, obs_rad, obs_exact, obs_sig, obs_boxes)
         t4 = time.perf_counter()
         act = self.segmenter.active
         self.last_point_labels = sid.point_labels

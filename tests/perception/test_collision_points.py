@@ -114,3 +114,92 @@ def test_accuracy_sweep_against_exact_geometry():
     assert clear["abs_err_p50_m"] <= 0.006
     assert clear["abs_err_p95_m"] <= 0.02, clear
     assert everything["abs_err_p95_m"] <= 0.02, everything
+
+
+def _random_rotation(rng):
+    Q, Rr = np.linalg.qr(rng.standard_normal((3, 3)))
+    return Q * np.sign(np.diag(Rr))
+
+
+def test_segment_box_distance_matches_dense_sampling():
+    """Property test, 400 seeded random boxes (half-sizes 5 mm - 1 m, random axes) and
+    segments (0-1.2 m, some degenerate to a point, some through the box): the closed
+    form never exceeds the brute-force minimum and is within its discretisation of it.
+    (a) Segment at 20001 points, exact point-box distance: brute - L / 20000 <= d <=
+    brute + 1e-12 m (the distance is |d/dt| <= L Lipschitz). (b) Box surface at 1 cm,
+    segment distance (outside the box only): d <= brute <= d + 1 cm / sqrt(2) + 1e-12
+    (a face point is within half a grid diagonal of a sample). The returned closest
+    points are consistent: |x(t) - q| = d (1e-9 m), q in the box (1e-9 m)."""
+    from perception.collision_points import segment_box_distance
+    from perception.obstacle_completion import box_surface_samples
+    from perception.self_identification import _seg_dist
+
+    rng = np.random.default_rng(42)
+    for it in range(400):
+        h = rng.uniform(0.005, 1.0, 3) if it % 2 else rng.uniform(0.005, 0.2, 3)
+        R = _random_rotation(rng)
+        c = rng.uniform(-1.0, 1.0, 3)
+        p = c + rng.uniform(-1.5, 1.5, 3)
+        q = p if it % 10 == 0 else p + rng.normal(0.0, 0.5, 3)
+        d, t, cp = segment_box_distance(p, q, c, R, h)
+        L = float(np.linalg.norm(q - p))
+        ts = np.linspace(0.0, 1.0, 20001)
+        X = (p + ts[:, None] * (q - p) - c) @ R
+        brute = float(np.sqrt((np.maximum(np.abs(X) - h, 0.0) ** 2).sum(axis=1)).min())
+        assert brute - L / 20000 - 1e-12 <= d <= brute + 1e-12
+        assert 0.0 <= t <= 1.0
+        assert abs(np.linalg.norm(p + t * (q - p) - cp) - d) < 1e-9
+        assert np.all(np.abs((cp - c) @ R) <= h + 1e-9)
+        if it < 120 and d > 0.0:
+            S = box_surface_samples(c, R, h, 0.01)
+            bs = min(_seg_dist(s[0], s[1], s[2], p, q)[0] for s in S)
+            assert d - 1e-12 <= bs <= d + 0.01 / np.sqrt(2.0) + 1e-12
+
+
+def test_segment_box_distance_cases():
+    """Hand cases (unit cube centred at the origin, tolerance 1e-12 m): a segment parallel
+    to a face 0.3 m above it (0.3); the segment x + y = 2, z = 0, passing the vertical
+    edge x = y = 0.5 (sqrt(2)/2 at its midpoint, closest box point on the edge); one
+    through the box (0); a point on a corner's diagonal (sqrt(3)/2)."""
+    from perception.collision_points import segment_box_distance
+
+    c, R, h = np.zeros(3), np.eye(3), np.full(3, 0.5)
+    d, t, q = segment_box_distance(np.array([-2.0, 0.0, 0.8]), np.array([2.0, 0.0, 0.8]), c, R, h)
+    assert d == pytest.approx(0.3, abs=1e-12) and q[2] == pytest.approx(0.5, abs=1e-12)
+    # the line x + y = 2 at z = 0: nearest the edge x = y = 0.5 at distance sqrt(2)/2
+    d, t, q = segment_box_distance(np.array([2.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0]), c, R, h)
+    assert d == pytest.approx(np.sqrt(2.0) / 2.0, abs=1e-12) and t == pytest.approx(0.5, abs=1e-12)
+    assert np.allclose(q, [0.5, 0.5, 0.0], atol=1e-12)
+    d, t, q = segment_box_distance(np.array([-1.0, 0.1, 0.2]), np.array([1.0, -0.1, 0.0]), c, R, h)
+    assert d == 0.0
+    p = np.array([1.0, 1.0, 1.0])
+    d, t, q = segment_box_distance(p, p, c, R, h)
+    assert d == pytest.approx(np.sqrt(3.0) / 2.0, abs=1e-12) and np.allclose(q, 0.5)
+
+
+def test_finder_measures_a_box_model_in_closed_form():
+    """A 2 m x 1 m x 5 cm table top under the arm, passed as a fitted box: d is the
+    lowest capsule's height above it (6 cm; 1e-9 m) however big the box, p_co on the
+    top face, |p_cr - p_co| = d, l the lowest capsule's link; with a measured point
+    farther than the box, the box (exact) wins, and a measured point nearer wins."""
+    J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
+    low = np.minimum(J[:-1, 2], J[1:, 2]) - R  # lowest capsule-surface height per link
+    k = int(np.argmin(low))
+    h = np.array([1.0, 0.5, 0.025])
+    top = low[k] - 0.06
+    centre = np.array([0.6, -0.2, top - h[2]])  # spans x 0.6 +- 1, y -0.2 +- 0.5
+    boxes = (centre[None], np.eye(3)[None], h[None])
+    finder = CollisionPointFinder()
+    est = finder.find(np.zeros((0, 3)), J, R, boxes=boxes)
+    assert est.obstacle and est.d == pytest.approx(0.06, abs=1e-9) and est.links_above == k + 1
+    assert est.p_co[2] == pytest.approx(top, abs=1e-9)
+    assert np.linalg.norm(est.p_co - est.p_cr) == pytest.approx(est.d, abs=1e-9)
+    far = np.array([[1.5, -1.5, 1.0]])  # > 0.9 m from every capsule
+    est2 = finder.find(far, J, R, point_sigma=np.full(1, 0.003), boxes=boxes)
+    assert est2.d == pytest.approx(0.06, abs=1e-9)
+    a, b = J[4], J[5]
+    n = np.cross(b - a, [0.0, 0.0, 1.0])
+    n /= np.linalg.norm(n)
+    near = np.array([0.5 * (a + b) + n * (R[4] + 0.03)])
+    est3 = finder.find(near, J, R, point_sigma=np.full(1, 0.003), boxes=boxes)
+    assert est3.d == pytest.approx(0.03, abs=1e-9) and est3.links_above == 5

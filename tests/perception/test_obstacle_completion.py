@@ -158,7 +158,7 @@ def test_rim_model_is_measured_and_stays_inside_what_is_seen():
     for sigmas in (CompletionConfig().rim_free_sigmas, 0.0):
         oc = ObstacleCompleter(replace(CompletionConfig(), rim_free_sigmas=sigmas),
                                noise_sigma=lambda d: 0.001, projector=proj)
-        X, rad, exact = oc.complete(labels, pts, valid, z, np.zeros(3))
+        X, rad, exact, boxes = oc.complete(labels, pts, valid, z, np.zeros(3))
         assert oc.last_kinds == ["rim"]
         M = X[n_vis:]
         assert M.shape[0] > 0.5 * n_vis and not exact.any() and not rad.any()
@@ -239,3 +239,26 @@ def test_box_seen_face_on_is_a_one_face_box():
     c, Rf, hf = box
     assert np.degrees(np.arccos(min(1.0, abs(Rf[:, 0] @ R[:, 2])))) < 3.0
     assert abs(hf[0] - 0.5 * (hf[1] + hf[2])) < 1e-9 and abs(hf[0] - 0.125) < 0.03
+
+
+def test_check_samples_are_capped_on_big_models_only():
+    """The free-space check samples a model at check_spacing (12 mm) up to
+    max_check_samples: a 0.18 m half-size box (the largest swept) keeps the 12 mm pitch,
+    a 2 m x 1 m x 5 cm table top and a 0.5 m sphere get a coarser one, with at most
+    ~20 % more samples than the cap (each face grid has its edge rows, a thin face at
+    least two), still covering the whole surface
+    (bounding box of the samples = the box, 1e-9 m)."""
+    from perception.obstacle_completion import CompletionConfig, box_surface_samples
+
+    cfg = CompletionConfig()
+    R = np.eye(3)
+    small = np.full(3, 0.18)
+    assert len(box_surface_samples(np.zeros(3), R, small, cfg.check_spacing, cfg.max_check_samples)) \
+        == len(box_surface_samples(np.zeros(3), R, small, cfg.check_spacing))
+    table = np.array([1.0, 0.5, 0.025])
+    S = box_surface_samples(np.zeros(3), R, table, cfg.check_spacing, cfg.max_check_samples)
+    assert len(S) <= 1.2 * cfg.max_check_samples
+    assert np.allclose(S.min(axis=0), -table, atol=1e-9) and np.allclose(S.max(axis=0), table, atol=1e-9)
+    ball = capsule_surface_samples(np.zeros(3), np.zeros(3), 0.5, cfg.check_spacing, cfg.max_check_samples)
+    assert len(ball) <= 1.2 * cfg.max_check_samples
+    assert np.allclose(np.linalg.norm(ball, axis=1), 0.5, atol=1e-9)

@@ -26,6 +26,7 @@ class SweepSample:
     l_est: int
     occluded: float  # fraction of the obstacle's pixels hidden by the robot
     facing: float  # cos angle between placement direction and the direction to the Kinect
+    frame_ms: float = float("nan")  # [ms] pipeline wall time of the last frame
 
 
 def _rand_quat(rng) -> tuple:
@@ -65,15 +66,29 @@ def _varied_obstacle(rng) -> tuple[str, tuple, tuple]:
     return "capsule", (rng.uniform(0.04, 0.10), rng.uniform(0.02, 0.15), 0.0), _rand_quat(rng)
 
 
+def _large_obstacle(rng) -> tuple[str, tuple, tuple]:
+    """Furniture-sized boxes: blocks of half-sizes 0.2-0.6 m, and slabs (table tops,
+    walls, panels) 0.3-1.0 m by 0.3-1.0 m, 1-5 cm thick, random orientation (frame time
+    must not grow with the obstacle; accuracy near the arm must hold)."""
+    if rng.random() < 0.4:
+        return "box", tuple(rng.uniform(0.2, 0.6, 3)), _rand_quat(rng)
+    s = rng.uniform(0.3, 1.0, 3)
+    s[rng.integers(3)] = rng.uniform(0.01, 0.05)
+    return "box", tuple(s), _rand_quat(rng)
+
+
+_MIXES = {"default": _default_obstacle, "varied": _varied_obstacle, "large": _large_obstacle}
+
+
 def accuracy_sweep(n: int = 150, seed: int = 0, d_range=(0.03, 0.6),
                    kinect: KinectConfig | None = None,
                    pipeline: PipelineConfig | None = None, frames: int = 3,
                    mix: str = "default") -> list[SweepSample]:
     """``n`` samples of (true, estimated) arm-obstacle distance, seeded. ``mix`` is
-    "default" (spheres 0.04-0.12 m, boxes 0.03-0.10 m half-sizes, capsules) or "varied"
-    (see ``_varied_obstacle``)."""
-    if mix not in ("default", "varied"):
-        raise ValueError(f"mix must be 'default' or 'varied', got {mix!r}")
+    "default" (spheres 0.04-0.12 m, boxes 0.03-0.10 m half-sizes, capsules), "varied"
+    (see ``_varied_obstacle``) or "large" (furniture-sized boxes, ``_large_obstacle``)."""
+    if mix not in _MIXES:
+        raise ValueError(f"mix must be one of {sorted(_MIXES)}, got {mix!r}")
     from common.kinematics import skeleton
     from common.robot_model import JOINT_LOWER, JOINT_UPPER, NATURAL_POSTURE
 
@@ -90,7 +105,7 @@ def accuracy_sweep(n: int = 150, seed: int = 0, d_range=(0.03, 0.6),
         pa = J[seg] + rng.uniform(0.1, 0.9) * (J[seg + 1] - J[seg])
         nrm = rng.standard_normal(3)
         nrm /= np.linalg.norm(nrm)
-        shape, size, quat = (_varied_obstacle if mix == "varied" else _default_obstacle)(rng)
+        shape, size, quat = _MIXES[mix](rng)
         target = rng.uniform(*d_range)
         off = R[seg] + target + 0.08
         for _ in range(8):  # move along the direction until the true distance is the target
@@ -116,7 +131,8 @@ def accuracy_sweep(n: int = 150, seed: int = 0, d_range=(0.03, 0.6),
         out.append(SweepSample(shape, d_arm, e.d if e.obstacle else float("nan"), e.obstacle,
                                int(np.argmin(per_link)) + 1, e.links_above,
                                float(1.0 - visible.sum() / alone.sum()),
-                               float(nrm @ (cam_pos - pa) / np.linalg.norm(cam_pos - pa))))
+                               float(nrm @ (cam_pos - pa) / np.linalg.norm(cam_pos - pa)),
+                               float(res.timings_ms["total"])))
     return out
 
 

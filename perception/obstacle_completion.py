@@ -214,8 +214,122 @@ def occluded_continuation(comp, c, labels, pts, zc, valid, origin, occ_step, rea
     return out[:n].copy()
 
 
+@nb.njit(cache=True)
+def _solve(A, b):
+    """x with A x = b for a small dense A (Gaussian elimination, partial pivoting; A and
+    b are overwritten). A zero pivot (singular A) leaves that component 0."""
+    n = b.shape[0]
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > abs(A[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+            b[k], b[p] = b[p], b[k]
+        if A[k, k] == 0.0:
+            continue
+        for i in range(k + 1, n):
+            f = A[i, k] / A[k, k]
+            if f != 0.0:
+                for j in range(k, n):
+                    A[i, j] -= f * A[k, j]
+                b[i] -= f * b[k]
+    x = np.zeros(n)
+    for k in range(n - 1, -1, -1):
+        if A[k, k] == 0.0:
+            continue
+        acc = b[k]
+        for j in range(k + 1, n):
+            acc -= A[k, j] * x[j]
+        x[k] = acc / A[k, k]
+    return x
+
+
+@nb.njit(cache=True)
+def _capsule_resid(P, x, res, t, nrm):
+    """Residuals |p - axis point| - r of the capsule x = (a, b, r) into ``res``, the axis
+    parameters into ``t``, the unit directions into ``nrm``; returns the squared sum."""
+    u0 = x[3] - x[0]
+    u1 = x[4] - x[1]
+    u2 = x[5] - x[2]
+    uu = u0 * u0 + u1 * u1 + u2 * u2
+    cost = 0.0
+    for i in range(P.shape[0]):
+        w0 = P[i, 0] - x[0]
+        w1 = P[i, 1] - x[1]
+        w2 = P[i, 2] - x[2]
+        ti = 0.0
+        if uu > 1e-12:
+            ti = min(1.0, max(0.0, (w0 * u0 + w1 * u1 + w2 * u2) / uu))
+        v0 = w0 - ti * u0
+        v1 = w1 - ti * u1
+        v2 = w2 - ti * u2
+        d = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        dd = max(d, 1e-12)
+        res[i] = d - x[6]
+        t[i] = ti
+        nrm[i, 0] = v0 / dd
+        nrm[i, 1] = v1 / dd
+        nrm[i, 2] = v2 / dd
+        cost += res[i] * res[i]
+    return cost
+
+
+@nb.njit(cache=True)
+def _capsule_lm(P, x, iters):
+    """Levenberg-Marquardt on the capsule residuals from x = (a, b, r); returns x and the
+    squared residual sum."""
+    m = P.shape[0]
+    res = np.empty(m)
+    t = np.empty(m)
+    nrm = np.empty((m, 3))
+    rn = np.empty(m)
+    tn = np.empty(m)
+    nn = np.empty((m, 3))
+    cost = _capsule_resid(P, x, res, t, nrm)
+    lam = 1e-3
+    Ji = np.empty(7)
+    for _ in range(iters):
+        H = np.zeros((7, 7))
+        g = np.zeros(7)
+        for i in range(m):
+            for k in range(3):
+                Ji[k] = -(1.0 - t[i]) * nrm[i, k]
+                Ji[3 + k] = -t[i] * nrm[i, k]
+            Ji[6] = -1.0
+            for a in range(7):
+                g[a] += Ji[a] * res[i]
+                for b in range(a, 7):
+                    H[a, b] += Ji[a] * Ji[b]
+        for a in range(7):
+            for b in range(a):
+                H[a, b] = H[b, a]
+        A = H.copy()
+        for a in range(7):
+            A[a, a] += lam * (H[a, a] + 1e-9)
+        step = _solve(A, -g)
+        xn = x + step
+        cn = _capsule_resid(P, xn, rn, tn, nn)
+        if cn < cost:
+            x = xn
+            cost = cn
+            res, rn = rn, res
+            t, tn = tn, t
+            nrm, nn = nn, nrm
+            lam *= 0.3
+            if np.sqrt(np.sum(step * step)) < 1e-6:
+                break
+        else:
+            lam *= 10.0
+    return x, cost
+
+
 def fit_swept_segment(P: np.ndarray, view_dir: np.ndarray, iters: int = 15):
-    """Least-squares capsule (a, b, r) to surface points P; returns (a, b, r, rms)."""
+    """Least-squares capsule (a, b, r) to surface points P; returns (a, b, r, rms).
+    Start: the principal axis, pushed half a radius along ``view_dir``; then
+    Levenberg-Marquardt on the geometric residuals (compiled)."""
     m = P.mean(axis=0)
     X = P - m
     w, V = np.linalg.eigh(X.T @ X / len(P))
@@ -224,36 +338,7 @@ def fit_swept_segment(P: np.ndarray, view_dir: np.ndarray, iters: int = 15):
     h0 = max(0.0, np.sqrt(3.0 * w[2]) - r0)
     c0 = m + view_dir * (0.5 * r0)
     x = np.concatenate([c0 - h0 * e1, c0 + h0 * e1, [r0]])
-    lam = 1e-3
-    def resid(x):
-        a, b, r = x[:3], x[3:6], x[6]
-        u = b - a
-        uu = float(u @ u)
-        t = np.clip(((P - a) @ u) / uu, 0.0, 1.0) if uu > 1e-12 else np.zeros(len(P))
-        q = a + t[:, None] * u
-        v = P - q
-        dist = np.linalg.norm(v, axis=1)
-        return dist - r, t, v / np.maximum(dist, 1e-12)[:, None]
-    res, t, n = resid(x)
-    cost = float(res @ res)
-    for _ in range(iters):
-        J = np.empty((len(P), 7))
-        J[:, 0:3] = -(1.0 - t)[:, None] * n
-        J[:, 3:6] = -t[:, None] * n
-        J[:, 6] = -1.0
-        H = J.T @ J
-        g = J.T @ res
-        step = np.linalg.solve(H + lam * (np.diag(np.diag(H)) + 1e-9 * np.eye(7)), -g)
-        xn = x + step
-        rn, tn, nn = resid(xn)
-        cn = float(rn @ rn)
-        if cn < cost:
-            x, res, t, n, cost = xn, rn, tn, nn, cn
-            lam *= 0.3
-            if np.linalg.norm(step) < 1e-6:
-                break
-        else:
-            lam *= 10.0
+    x, cost = _capsule_lm(np.ascontiguousarray(P, dtype=np.float64), x, iters)
     return x[:3], x[3:6], float(x[6]), float(np.sqrt(cost / len(P)))
 
 
@@ -394,40 +479,104 @@ def box_surface_samples(centre: np.ndarray, R: np.ndarray, h: np.ndarray,
     if max_samples is not None:
         area = 8.0 * (h[0] * h[1] + h[1] * h[2] + h[0] * h[2])
         spacing = capped_spacing(area, spacing, max_samples)
-    out = []
+    return _box_samples(np.asarray(centre, np.float64), np.ascontiguousarray(R, np.float64),
+                        np.asarray(h, np.float64), float(spacing))
+
+
+@nb.njit(cache=True)
+def _box_samples(centre, R, h, spacing):
+    """Per box axis, both faces on an (n1, n2) grid of the other two axes' spans (edge
+    rows included), n = max(2, ceil(2 h / spacing) + 1); box frame -> R, centre."""
+    total = 0
     for ax in range(3):
-        o1, o2 = [a for a in range(3) if a != ax]
-        n1 = max(2, int(np.ceil(2 * h[o1] / spacing)) + 1)
-        n2 = max(2, int(np.ceil(2 * h[o2] / spacing)) + 1)
-        u, v = np.meshgrid(np.linspace(-h[o1], h[o1], n1), np.linspace(-h[o2], h[o2], n2))
+        o1 = 1 if ax == 0 else 0
+        o2 = 1 if ax == 2 else 2
+        n1 = max(2, int(np.ceil(2.0 * h[o1] / spacing)) + 1)
+        n2 = max(2, int(np.ceil(2.0 * h[o2] / spacing)) + 1)
+        total += 2 * n1 * n2
+    out = np.empty((total, 3))
+    loc = np.empty(3)
+    m = 0
+    for ax in range(3):
+        o1 = 1 if ax == 0 else 0
+        o2 = 1 if ax == 2 else 2
+        n1 = max(2, int(np.ceil(2.0 * h[o1] / spacing)) + 1)
+        n2 = max(2, int(np.ceil(2.0 * h[o2] / spacing)) + 1)
+        s1 = 2.0 * h[o1] / (n1 - 1)
+        s2 = 2.0 * h[o2] / (n2 - 1)
         for sgn in (-1.0, 1.0):
-            loc = np.zeros((u.size, 3))
-            loc[:, ax] = sgn * h[ax]
-            loc[:, o1] = u.ravel()
-            loc[:, o2] = v.ravel()
-            out.append(loc)
-    return np.vstack(out) @ R.T + centre
+            for i2 in range(n2):
+                v = h[o2] if i2 == n2 - 1 else -h[o2] + i2 * s2
+                for i1 in range(n1):
+                    u = h[o1] if i1 == n1 - 1 else -h[o1] + i1 * s1
+                    loc[ax] = sgn * h[ax]
+                    loc[o1] = u
+                    loc[o2] = v
+                    for r in range(3):
+                        out[m, r] = centre[r] + R[r, 0] * loc[0] + R[r, 1] * loc[1] + R[r, 2] * loc[2]
+                    m += 1
+    return out
+
+
+@nb.njit(cache=True)
+def _sphere_fit(P, iters):
+    """Algebraic sphere (least squares on |p|^2 = 2 p.c + k), then Gauss-Newton on the
+    geometric residual |p - c| - r; normal equations (4 x 4). Returns c, r, rms."""
+    m = P.shape[0]
+    A = np.zeros((4, 4))
+    y = np.zeros(4)
+    row = np.empty(4)
+    for i in range(m):
+        row[0] = 2.0 * P[i, 0]
+        row[1] = 2.0 * P[i, 1]
+        row[2] = 2.0 * P[i, 2]
+        row[3] = 1.0
+        q = P[i, 0] * P[i, 0] + P[i, 1] * P[i, 1] + P[i, 2] * P[i, 2]
+        for a in range(4):
+            y[a] += row[a] * q
+            for b in range(4):
+                A[a, b] += row[a] * row[b]
+    sol = _solve(A, y)
+    c = sol[:3].copy()
+    r = np.sqrt(max(sol[3] + c[0] * c[0] + c[1] * c[1] + c[2] * c[2], 1e-12))
+    for _ in range(iters):
+        A = np.zeros((4, 4))
+        y = np.zeros(4)
+        for i in range(m):
+            v0 = P[i, 0] - c[0]
+            v1 = P[i, 1] - c[1]
+            v2 = P[i, 2] - c[2]
+            d = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            dd = max(d, 1e-12)
+            row[0] = -v0 / dd
+            row[1] = -v1 / dd
+            row[2] = -v2 / dd
+            row[3] = -1.0
+            res = d - r
+            for a in range(4):
+                y[a] -= row[a] * res
+                for b in range(4):
+                    A[a, b] += row[a] * row[b]
+        step = _solve(A, y)
+        c = c + step[:3]
+        r = r + step[3]
+        if np.sqrt(np.sum(step * step)) < 1e-7:
+            break
+    ss = 0.0
+    for i in range(m):
+        v0 = P[i, 0] - c[0]
+        v1 = P[i, 1] - c[1]
+        v2 = P[i, 2] - c[2]
+        e = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) - r
+        ss += e * e
+    return c, abs(r), np.sqrt(ss / m)
 
 
 def fit_sphere(P: np.ndarray, iters: int = 10):
     """Least-squares sphere (centre, r, rms [m]) to surface points P (algebraic start,
-    Gauss-Newton on the geometric residual |p - c| - r)."""
-    A = np.column_stack([2.0 * P, np.ones(len(P))])
-    sol, *_ = np.linalg.lstsq(A, np.einsum("ij,ij->i", P, P), rcond=None)
-    c = sol[:3]
-    r = float(np.sqrt(max(sol[3] + c @ c, 1e-12)))
-    for _ in range(iters):
-        v = P - c
-        dist = np.linalg.norm(v, axis=1)
-        res = dist - r
-        J = np.column_stack([-v / np.maximum(dist, 1e-12)[:, None], -np.ones(len(P))])
-        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
-        c = c + step[:3]
-        r = r + float(step[3])
-        if np.linalg.norm(step) < 1e-7:
-            break
-    res = np.linalg.norm(P - c, axis=1) - r
-    return c, abs(r), float(np.sqrt(np.mean(res ** 2)))
+    Gauss-Newton on the geometric residual |p - c| - r; compiled)."""
+    c, r, rms = _sphere_fit(np.ascontiguousarray(P, dtype=np.float64), iters)
+    return c, float(r), float(rms)
 
 
 def _perp_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -481,18 +630,36 @@ class GridProjector:
         self.gw = len(range(0, intrinsics.width, stride))
 
     def __call__(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        Pc = (X - self.t) @ self.Rt.T
-        z = Pc[:, 2]
-        zs = np.where(z > 1e-6, z, 1e-6)
-        u = self.intr.fx * Pc[:, 0] / zs + self.intr.cx
-        v = self.intr.fy * Pc[:, 1] / zs + self.intr.cy
-        s = self.stride
-        j = np.rint((u - 0.5) / s).astype(np.int64)
-        i = np.rint((v - 0.5) / s).astype(np.int64)
-        out = (z <= 1e-6) | (i < 0) | (j < 0) | (i >= self.gh) | (j >= self.gw)
-        i[out] = -1
-        j[out] = -1
-        return i, j, z
+        c = self.intr
+        return _project(np.ascontiguousarray(X, np.float64), self.Rt, self.t, float(c.fx),
+                        float(c.fy), float(c.cx), float(c.cy), self.stride, self.gh, self.gw)
+
+
+@nb.njit(cache=True)
+def _project(X, Rt, t, fx, fy, cx, cy, s, gh, gw):
+    """Grid pixel (i, j; -1 outside or behind the camera) and optical depth z [m] of
+    robot-frame points X (pinhole, pixel centres at (k + 0.5) s)."""
+    n = X.shape[0]
+    ii = np.empty(n, np.int64)
+    jj = np.empty(n, np.int64)
+    zz = np.empty(n)
+    for k in range(n):
+        d0 = X[k, 0] - t[0]
+        d1 = X[k, 1] - t[1]
+        d2 = X[k, 2] - t[2]
+        p0 = Rt[0, 0] * d0 + Rt[0, 1] * d1 + Rt[0, 2] * d2
+        p1 = Rt[1, 0] * d0 + Rt[1, 1] * d1 + Rt[1, 2] * d2
+        z = Rt[2, 0] * d0 + Rt[2, 1] * d1 + Rt[2, 2] * d2
+        zs = z if z > 1e-6 else 1e-6
+        j = np.int64(np.rint((fx * p0 / zs + cx - 0.5) / s))
+        i = np.int64(np.rint((fy * p1 / zs + cy - 0.5) / s))
+        if z <= 1e-6 or i < 0 or j < 0 or i >= gh or j >= gw:
+            i = -1
+            j = -1
+        ii[k] = i
+        jj[k] = j
+        zz[k] = z
+    return ii, jj, zz
 
 
 @nb.njit(cache=True)
@@ -535,6 +702,22 @@ def free_space_violation(ii, jj, zs, zc, valid, tol):
     return free_space_mask(ii, jj, zs, zc, valid, tol).sum() / n_in
 
 
+_warm = False
+
+
+def _warm_up() -> None:
+    """Compile (or load from numba's cache) the fit kernels once per process, at
+    construction: they first run when an obstacle is first seen, mid-operation, where a
+    cold compile (seconds) would make perception stale."""
+    global _warm
+    if not _warm:
+        P = np.random.default_rng(0).standard_normal((20, 3))
+        fit_sphere(P)
+        fit_swept_segment(P, np.array([1.0, 0.0, 0.0]))
+        box_surface_samples(np.zeros(3), np.eye(3), np.ones(3), 0.5)
+        _warm = True
+
+
 class ObstacleCompleter:
     """Adds the hidden backs of the obstacle components (fitted solid models)."""
 
@@ -547,6 +730,7 @@ class ObstacleCompleter:
         self.projector = projector
         self.last_kinds: list[str] = []
         self._rng = np.random.default_rng(0)
+        _warm_up()
 
     def noise_sigma(self, z) -> np.ndarray:
         """Expected per-point noise [m] at range z [m] (at least ``noise_floor``)."""

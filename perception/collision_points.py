@@ -185,11 +185,27 @@ def arm_box_distances(centres, rots, halves, J, R, dist, seg, tpar, closest):
         dist[n] = best
 
 
+_warm = False
+
+
+def _warm_up() -> None:
+    """Compile (or load from numba's cache: ~10 ms) the box kernel once per process, at
+    construction: it first runs when a box is first fitted, mid-operation, and a cold
+    compile there (~1.5 s) would hold the arm (stale perception)."""
+    global _warm
+    if not _warm:
+        J = np.arange(24.0).reshape(8, 3)
+        arm_box_distances(np.zeros((1, 3)), np.eye(3)[None], np.ones((1, 3)), J, np.ones(7),
+                          np.empty(1), np.empty(1, np.int64), np.empty(1), np.empty((1, 3)))
+        _warm = True
+
+
 class CollisionPointFinder:
     """Per-arm closest-pair search over obstacle points."""
 
     def __init__(self, config: CollisionConfig | None = None) -> None:
         self.config = config or CollisionConfig()
+        _warm_up()
 
     def none(self) -> ArmCollisionEstimate:
         z = np.zeros(3)

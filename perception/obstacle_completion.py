@@ -456,7 +456,7 @@ def fit_box_centre(P: np.ndarray, view_dir: np.ndarray, rng, tol: float,
         if sel.sum() < min_face:
             sel = covered
         x = P[sel] @ R[:, k]
-        lo[k], hi[k] = np.percentile(x, 1.0), np.percentile(x, 99.0)
+        lo[k], hi[k] = np.percentile(x, [1.0, 99.0])
         if k < len(planes):
             n, o = planes[k]
             if n @ view_dir > 0:
@@ -702,6 +702,39 @@ def free_space_violation(ii, jj, zs, zc, valid, tol):
     return free_space_mask(ii, jj, zs, zc, valid, tol).sum() / n_in
 
 
+@nb.njit(cache=True)
+def free_space_within(ii, jj, zs, zc, valid, tol, max_fraction):
+    """free_space_violation(...) <= max_fraction, stopping at the first sample that puts
+    the fraction over it (most rejected models are rejected early)."""
+    gh, gw = zc.shape
+    n_in = 0
+    for k in range(ii.shape[0]):
+        if ii[k] >= 0:
+            n_in += 1
+    if n_in == 0:
+        return True
+    bad = 0
+    for k in range(ii.shape[0]):
+        i = ii[k]
+        j = jj[k]
+        if i < 0:
+            continue
+        seen_past = True
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a = i + di
+                b = j + dj
+                if a < 0 or b < 0 or a >= gh or b >= gw:
+                    continue
+                if valid[a, b] and zc[a, b] <= zs[k] + tol:
+                    seen_past = False
+        if seen_past:
+            bad += 1
+            if bad / n_in > max_fraction:
+                return False
+    return True
+
+
 _warm = False
 
 
@@ -781,7 +814,7 @@ class ObstacleCompleter:
             return True
         i, j, z = self.projector(S)
         tol = max(self.config.free_tol, 4.0 * sig)
-        return free_space_violation(i, j, z, zc, valid, tol) <= self.config.free_fraction
+        return free_space_within(i, j, z, zc, valid, tol, self.config.free_fraction)
 
     def _complete_one(self, comp, c, pts, valid, zc, cam_origin):
         cfg = self.config
@@ -816,6 +849,7 @@ class ObstacleCompleter:
                                                       cfg.max_check_samples), None))
         # a box (9 parameters) from fewer points than a curved fit needs was mostly a
         # noise-shaped guess (spheres, rods seen by 12-14 points at 2.5 m+)
+        box_free = None  # the free-space check of the final box, when already made
         box, box_frac, box_rms, faces = (fit_box_centre(sub, view, self._rng, cfg.box_tol_sigmas * sig,
                                                         select_tol=cfg.box_select_sigmas * sig)
                                          if P.shape[0] >= cfg.min_fit_points else (None, 0.0, np.inf, 0))
@@ -830,18 +864,20 @@ class ObstacleCompleter:
                     h0 = max(cfg.sample_spacing, f * hh[0])
                     hb = np.array([h0, hh[1], hh[2]])
                     cb = face_c + into * h0
-                    if self._free_ok(box_surface_samples(cb, R, hb, cfg.check_spacing,
-                                                         cfg.max_check_samples), zc, valid, sig):
+                    check = box_surface_samples(cb, R, hb, cfg.check_spacing, cfg.max_check_samples)
+                    box_free = self._free_ok(check, zc, valid, sig)
+                    if box_free:
                         break
                 centre, hh = cb, hb
-            cands.append((box_rms, "box", np.zeros((0, 3)), np.zeros(0),
-                          box_surface_samples(centre, R, hh, cfg.check_spacing,
-                                              cfg.max_check_samples), (centre, R, hh)))
+            else:
+                check = box_surface_samples(centre, R, hh, cfg.check_spacing, cfg.max_check_samples)
+            cands.append((box_rms, "box", np.zeros((0, 3)), np.zeros(0), check, (centre, R, hh)))
         for rms, kind, X, rad, check, solid in sorted(cands, key=lambda x: x[0]):
             # the solid must lie behind the visible surface and agree with free space
             if float((check.mean(axis=0) - m) @ view) <= 0.0:
                 continue
-            if not self._free_ok(check, zc, valid, sig):
+            free = box_free if kind == "box" and box_free is not None else None
+            if not (self._free_ok(check, zc, valid, sig) if free is None else free):
                 continue
             self.last_kinds.append(kind)
             return X, rad, True, solid

@@ -262,3 +262,22 @@ def test_check_samples_are_capped_on_big_models_only():
     ball = capsule_surface_samples(np.zeros(3), np.zeros(3), 0.5, cfg.check_spacing, cfg.max_check_samples)
     assert len(ball) <= 1.2 * cfg.max_check_samples
     assert np.allclose(np.linalg.norm(ball, axis=1), 0.5, atol=1e-9)
+
+
+def test_free_space_within_agrees_with_the_violation_fraction():
+    """free_space_within (early exit) == (free_space_violation <= f) on 300 seeded random
+    depth grids, samples (some outside the image) and fractions."""
+    from perception.obstacle_completion import free_space_within
+
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        gh, gw = 12, 16
+        zc = rng.uniform(1.0, 3.0, (gh, gw))
+        valid = rng.random((gh, gw)) > 0.2
+        n = int(rng.integers(0, 60))
+        ii = rng.integers(-1, gh, n)
+        jj = np.where(ii >= 0, rng.integers(0, gw, n), -1)
+        zs = rng.uniform(0.8, 3.2, n)
+        f = float(rng.choice([0.0, 0.03, 0.2, 0.5]))
+        assert free_space_within(ii, jj, zs, zc, valid, 0.05, f) == \
+            (free_space_violation(ii, jj, zs, zc, valid, 0.05) <= f)

@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", default="recordings", help="output folder (default recordings)")
     p.add_argument("--port", type=int, default=0, help="loopback port of the demo's router (default: a free one)")
     p.add_argument("--startup-timeout", type=float, default=180.0, metavar="S",
-                   help="longest wait for the nodes to come up (first run compiles the kernels) [s]")
+                   help="longest wait for the nodes' first slave/state and perception/collision [s]")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--view", dest="view", action="store_true", default=None, help="open the 3-D view")
     view.add_argument("--no-view", dest="view", action="store_false", help="do not open the 3-D view")
@@ -56,6 +56,7 @@ def main(args: argparse.Namespace) -> int:
     from common.netconfig import NetConfig
     from common.zenoh_bus import ZenohBus
     from telerobot.launcher import ChildFailed, Launcher, free_port, wait_port
+    from telerobot.warmup import warm_up
 
     sc = scenarios.load(args.scenario, args.overrides)  # ConfigError -> exit 2 before anything starts
 
@@ -80,24 +81,35 @@ def main(args: argparse.Namespace) -> int:
     interrupted = False
     holds = 0
     bus = None
+    perceiving = sc.section("perception").get("source", "kinect") == "kinect"
+    say("  preparing the numerical kernels (compiled on the first run, then cached) ...")
+    warm_up(sc, perception=perceiving)  # Ctrl-C here: nothing started, nothing to stop
     try:
         r = launcher.start("router", ["router", "--listen", router])
         if not wait_port(port, 30.0, r.alive):
             raise ChildFailed(f"the router did not come up on {router}:\n" + launcher.tail("router"))
         launcher.start("recorder", ["record", "--out", str(rec_path), *scen, *client])
         launcher.start("slave", ["slave", *scen, *client])
-        if sc.section("perception").get("source", "kinect") == "kinect":
+        if perceiving:
             launcher.start("perception", ["perception", *scen, *client])
         bus = ZenohBus.open(NetConfig(mode="client", connect=(router,), listen=()))
         state = bus.subscribe("slave/state", mode="latest")
         events = bus.subscribe("slave/event", mode="fifo")
-        say("  starting the nodes (the first run compiles the numerical kernels) ...")
+        # the operator starts once the arm is live and (with perception) sees: a master
+        # moving while the slave holds for its first collision points would make x_d jump
+        ready = {"slave/state": state}
+        if perceiving:
+            ready["perception/collision"] = bus.subscribe("perception/collision", mode="latest")
+        say("  starting the nodes ...")
         t0 = time.monotonic()
-        while not state.take():
+        waiting = dict(ready)
+        while waiting:
             _check(launcher)
-            if time.monotonic() - t0 > args.startup_timeout:
-                raise ChildFailed(f"no slave/state within {args.startup_timeout:.0f} s; see {launcher.log_dir}")
-            time.sleep(0.1)
+            waiting = {t: s for t, s in waiting.items() if not s.take()}
+            if waiting and time.monotonic() - t0 > args.startup_timeout:
+                raise ChildFailed(f"no {' or '.join(waiting)} within {args.startup_timeout:.0f} s; "
+                                  f"see {launcher.log_dir}")
+            time.sleep(0.05)
         launcher.start("master", ["master", *scen, "--keep-running", *client])
         if args.view or (args.view is None and os.environ.get("DISPLAY")):
             launcher.start("view", ["view", *client])

@@ -38,6 +38,10 @@ def test_demo_runs_to_completion_and_reports(tmp_path):
     rec = read_recording(recs[0])
     topics = set(rec.topics())
     assert {"master/command", "perception/collision", "slave/state", "world/state"} <= topics
+    # the operator starts only once the arm is live and perception sees (no x_d jump on resume)
+    master_start = next(m.stamp_ns for _, _, m in rec.messages("master/event") if m.kind == "start")
+    first = {t: next(m.stamp_ns for _, _, m in rec.messages(t)) for t in ("slave/state", "perception/collision")}
+    assert all(ns < master_start for ns in first.values()), (first, master_start)
     report = recs[0].with_suffix("")
     assert (report / "report.md").is_file() and (report / "metrics.json").is_file()
     assert not _children_left(port)

@@ -57,6 +57,9 @@ class ControllerConfig:
     # (NATURAL_POSTURE, whatever the arm's: with sim.initial_q elsewhere, a step of e(0)
     # whose transient the prescribed performance must bound, as in the paper's Fig. 16)
     reference_start: str = "measured"
+    # after a watchdog hold, x_d goes from the held target to the live one at most this
+    # fast on top of the target's own velocity (a jump would drive the arm at xdot_max)
+    resume_speed_m_s: float = 0.1  # [m/s]
     dynamic: dict = field(default_factory=dict)  # DynamicParams overrides
     kinematic: dict = field(default_factory=dict)  # KinematicParams overrides
 
@@ -64,6 +67,8 @@ class ControllerConfig:
         if self.mode not in CONTROLLER_MODES:
             raise ConfigError(f"controller.mode {self.mode!r}: choose one of {', '.join(CONTROLLER_MODES)}")
         require(self.hold_kp >= 0 and self.hold_kd >= 0, "controller.hold_kp/hold_kd must be >= 0")
+        require(isinstance(self.resume_speed_m_s, (int, float)) and 0.0 < self.resume_speed_m_s <= 2.0,
+                f"controller.resume_speed_m_s must be in (0, 2] m/s, got {self.resume_speed_m_s!r}")
         require(self.reference_start in ("measured", "natural"),
                 f"controller.reference_start {self.reference_start!r}: choose measured or natural")
 

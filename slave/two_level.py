@@ -2,8 +2,11 @@
 
 The kinematic level turns the operator's x_d, ẋ_d and the collision points into a joint
 reference (21); the dynamic level tracks it with the RBF networks and the prescribed
-performance transformation (36). While the watchdog holds, x_d is frozen at its last
-value and ẋ_d is zero, so the arm holds the last target.
+performance transformation (36). While the watchdog holds, x_d is frozen at its value
+when the hold began and ẋ_d is zero, so the arm holds the last target even if commands
+keep coming (the hold may be for stale perception: moving blind is what it prevents).
+On resume x_d catches up with the live target at ``resume_speed_m_s`` on top of the
+target's own velocity, instead of jumping to it.
 """
 from __future__ import annotations
 
@@ -43,6 +46,7 @@ class TwoLevelController:
         self.x_e = self.kin.ee_position(self.q_d)
         self.x_d = self.x_e.copy()
         self._xdot_zero = np.zeros(3)
+        self._catching_up = False  # after a hold: x_d still on its way to the live target
         self._started = False  # the envelope starts from the first measured e(0), see step()
         self.collision_filter = CollisionFilter()
         self.nn_failures = 0
@@ -72,9 +76,11 @@ class TwoLevelController:
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, cmd: MasterCommand | None,
              col: CollisionInfo | None, holding: bool = False) -> np.ndarray:
-        if cmd is not None and cmd.enabled:
-            self.x_d = np.asarray(cmd.x_d)
-            xdot_d = self._xdot_zero if holding else np.asarray(cmd.xdot_d)
+        if holding:
+            self._catching_up = True
+            xdot_d = self._xdot_zero
+        elif cmd is not None and cmd.enabled:
+            xdot_d = self._target(np.asarray(cmd.x_d), np.asarray(cmd.xdot_d))
         else:
             xdot_d = self._xdot_zero
         if not self._started:
@@ -90,6 +96,24 @@ class TwoLevelController:
             # the network diverged and was reset: hold with the plain feedback part this tick
             self.nn_failures += 1
             return np.zeros(7)
+
+    def _target(self, x_cmd: np.ndarray, xdot_cmd: np.ndarray) -> np.ndarray:
+        """Set x_d from the live command; returns ẋ_d. After a hold, x_d follows the
+        command's velocity plus a correction of at most resume_speed_m_s towards it."""
+        if not self._catching_up:
+            self.x_d = x_cmd
+            return xdot_cmd
+        ahead = self.x_d + xdot_cmd * self.dt
+        gap = x_cmd - ahead
+        n = float(np.linalg.norm(gap))
+        step = self.cfg.resume_speed_m_s * self.dt
+        if n <= step:
+            self._catching_up = False
+            self.x_d = x_cmd
+            return xdot_cmd
+        corr = gap * (step / n)
+        self.x_d = ahead + corr
+        return xdot_cmd + corr / self.dt
 
     def learning(self, t: float) -> Learning | None:
         tau_nn, norms, wg = self.dynamic.learning_snapshot()

@@ -90,6 +90,22 @@ Choices (the paper leaves them open):
   whether such a row got in flipped from tick to tick (a 3 mm/s row stepped θ̇_d by
   0.9 rad/s; C3 capsule sweep case with Kinect: 17 envelope violations, 0 now). A departure
   from the paper (its (8)-(10) have one point); ``multi_link = false`` gives the single row.
+* The hand (link 7: wrist, gripper, payload) is rigid with the held EE: the null space
+  can move a point p_cr on it only by turning the hand about the EE, so at |ẋ_o| it
+  needs ω = |ẋ_o| / |p_cr − x_e|, and the wrist centre, 0.27 m from the EE, then moves at
+  0.27 ω. A gripper point 4-5 cm from the EE asked for γ(d) v_max ≈ 0.16 m/s needed
+  ~3.5 rad/s of hand rotation, i.e. the whole arm swinging, and as p_cr slid across the
+  EE's side of the capsule the asked direction of that turn flipped every 0.1-0.2 s:
+  ±2 rad/s θ̇_d reversals, 13-28 mm of dynamic-level EE deviation and 122 envelope
+  violations with d ≥ 0.16 m all along (random sweep cases whose obstacle passes the
+  hand; ``tools/sweep``). So (8) on link 7 (the reported point and the other-link row
+  alike) is capped at ``hand_omega_max`` × |p − x_e| (``kinematic_kernel.hand_speed_cap``).
+* w2 restored in joint space. (14) restores S1, E1, W1; with the EE they fix s0..w1,
+  but not w2, the hand's roll, which only avoidance at the hand turns (the EE is on
+  w2's axis: J_e's w2 column is ~0, w2 is a null-space direction of its own). Such a
+  roll stayed for good (0.12 rad, restore_time_s = inf in a sweep case). So while
+  restoring, (1 − α) k_r (θ_r − θ_d) of w2, capped at ±0.5 rad/s, is added to the
+  null-space push z_lim (``kinematic_kernel.w2_restore``); through N it leaves the EE alone.
 * Approach gate on (8) (``slave.approach``): the paper's ẋ_o keeps pushing while
   d < d_o even when the obstacle has stopped; against a static obstacle the arm then
   retreats until joints hit their limits. Here (8) acts unchanged while the gap closes
@@ -115,7 +131,7 @@ from common.robot_model import (ARM_LINKS, JOINT_LOWER, JOINT_UPPER, NATURAL_POS
                                 VELOCITY_LIMITS, capsules)
 from slave.approach import ObstacleVelocity, near_gate
 from slave.joint_clamping import clamped_solve
-from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, avoiding_speed, tick
+from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, avoiding_speed, hand_speed_cap, tick, w2_restore
 from slave.parallel_system import JointLimits, ParallelSystem
 from slave.pinv import damped_pinv_auto
 
@@ -174,6 +190,7 @@ class KinematicParams:
     obstacle_speed_max: float = 1.0  # [m/s] clip of one p_co difference quotient (closest-point jumps)
     multi_link: bool = True  # rows for the other links near the obstacle too (False: the closest point only)
     link_memory_s: float = 0.3  # [s] a link's last obstacle point counts, fading, this long after it was closest
+    hand_omega_max: float = 1.0  # [rad/s] a point on link 7 is asked at most this × its distance from the EE
 
     def __post_init__(self) -> None:
         p = "controller.kinematic"
@@ -202,6 +219,7 @@ class KinematicParams:
         require(self.obstacle_velocity_tau_s > 0, f"{p}.obstacle_velocity_tau_s must be > 0 [s]")
         require(self.obstacle_speed_max > 0, f"{p}.obstacle_speed_max must be > 0 [m/s]")
         require(self.link_memory_s > 0, f"{p}.link_memory_s must be > 0 [s]")
+        require(self.hand_omega_max > 0, f"{p}.hand_omega_max must be > 0 [rad/s]")
 
 
 def row_speed_cap(row: np.ndarray, z_max: float, vmax: np.ndarray | None) -> float:
@@ -306,7 +324,10 @@ def other_link_rows(pts: np.ndarray, radii: np.ndarray, l: int, d: float, p_co: 
             nrm = float(np.linalg.norm(q - o))
             if nrm < 1e-9:
                 continue
-            sp = w * beta * avoiding_speed(max(nrm - radii[j], d), p.d_o, p.d_c, p.v_max)
+            sp = avoiding_speed(max(nrm - radii[j], d), p.d_o, p.d_c, p.v_max)
+            if j + 1 == N_JOINTS:
+                sp = hand_speed_cap(sp, q, pts[N_JOINTS], p.hand_omega_max)
+            sp *= w * beta
             if sp > 0.0 and (best is None or sp > best[0]):
                 best = (sp, q, (q - o) / nrm)
         if best is not None:
@@ -462,6 +483,8 @@ class KinematicController:
             self._n_last = diff / nrm
         alpha = blend_alpha(d, p.d_o, p.d_r)
         speed = avoiding_speed(d, p.d_o, p.d_c, p.v_max)
+        if int(collision.links_above) == N_JOINTS and speed > 0.0:
+            speed = hand_speed_cap(speed, p_cr, self.x_e, p.hand_omega_max)
         if speed == 0.0 or self._n_last is None:
             return d_meas, alpha, _ZERO3, 0.0, 0.0, 0.0, 0, p_cr, p_co
         n = self._n_last
@@ -522,6 +545,9 @@ class KinematicController:
         if sp > p.xdot_max:
             xdot_e = xdot_e * (p.xdot_max / sp)
         push = lim.push(q)
+        if restore:  # w2 in joint space (kinematic_kernel.w2_restore)
+            push = push.copy()
+            push[6] += w2_restore(float(q[6]), float(self._parallel.q[6]), p.k_r, 1.0 - alpha)
         jp, nproj, w, lam = damped_pinv_auto(jac, p.w0, p.lambda_max)  # unclamped: diagnostics, closing speed
         dq_task = jp @ xdot_e + nproj @ push
 

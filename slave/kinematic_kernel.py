@@ -24,12 +24,13 @@ from slave.fk_kernel import ArmFK
 N_JOINTS = 7
 
 VIOLATION_TOL = 1e-12  # [rad/s] as slave.joint_clamping
+W2_RESTORE_MAX = 0.5  # [rad/s] cap of the joint-space restoring speed of w2 (``w2_restore``)
 
 # order of the float parameters of ``tick`` (packed once by the controller)
 PARAM_NAMES = ("k_e", "xdot_max", "k_r", "k_p", "w0", "lambda_max", "row_damping",
                "row_velocity_floor", "limit_band", "limit_gain", "limit_brake",
                "approach_speed_ref", "approach_rise_s", "approach_release_s", "d_o", "d_c", "v_max",
-               "row_z_max")
+               "row_z_max", "hand_omega_max")
 
 
 class FKSnapshot:
@@ -49,6 +50,16 @@ class FKSnapshot:
         self._fk.update(q)
         self.P[:-1] = self.A[self._idx]
         self.P[-1] = self.A[N_JOINTS]
+
+
+@njit(cache=True)
+def w2_restore(q6, qr6, k_r, weight):
+    """Joint-space restoring speed [rad/s] of w2, the hand's roll: S1, E1, W1 and the EE
+    fix joints s0..w1 but not w2, so (14) never restores a w2 that avoidance at the hand
+    (link 7) turned. weight (1 − α) × k_r (θ_r − θ_d), capped at ±W2_RESTORE_MAX; added
+    to the null-space push, i.e. through N like z_lim."""
+    v = k_r * (qr6 - q6)
+    return weight * min(max(v, -W2_RESTORE_MAX), W2_RESTORE_MAX)
 
 
 @njit(cache=True)
@@ -290,13 +301,23 @@ def avoiding_speed(d, d_o, d_c, v_max):
 
 
 @njit(cache=True)
-def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max):
+def hand_speed_cap(speed, p, x_e, omega_max):
+    """|ẋ_o| [m/s] for a point p on link 7 (wrist/gripper, rigid with the held EE x_e):
+    at most omega_max × |p − x_e|, the speed of p when the hand turns about the EE at
+    omega_max [rad/s] (the only way the null space can move it)."""
+    lever = math.sqrt((p[0] - x_e[0]) ** 2 + (p[1] - x_e[1]) ** 2 + (p[2] - x_e[2]) ** 2)
+    return min(speed, omega_max * lever)
+
+
+@njit(cache=True)
+def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omega_hand):
     """Avoidance rows of the links other than the reported one (l): for arm segment j
     (joint point j → j+1, radius radii[j], link j+1) its closest point p to an obstacle
     point o, d_j = max(|p − o| − radii[j], d), speed w β γ(d_j) v_max along (p − o)/|p − o|,
     o the current p_co (w = 1) or the point remembered for that link (``mem[j]``, weight
-    ``mem_w[j]``), whichever asks more. d_j is never below the reported d (the closest
-    distance). Returns (rows vᵀJ_j (7, 7), vᵀv (7,), count)."""
+    ``mem_w[j]``), whichever asks more; on link 7 at most ``hand_speed_cap`` (omega_hand).
+    d_j is never below the reported d (the closest distance). Returns (rows vᵀJ_j (7, 7),
+    vᵀv (7,), count)."""
     vj = np.zeros((N_JOINTS, N_JOINTS))
     vv = np.zeros(N_JOINTS)
     m = 0
@@ -323,7 +344,10 @@ def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max):
             nrm = math.sqrt(diff[0] ** 2 + diff[1] ** 2 + diff[2] ** 2)
             if nrm < 1e-9:
                 continue
-            sp = w * beta * avoiding_speed(max(nrm - radii[j], d), d_o, d_c, v_max)
+            sp = avoiding_speed(max(nrm - radii[j], d), d_o, d_c, v_max)
+            if j + 1 == N_JOINTS:
+                sp = hand_speed_cap(sp, p, A[N_JOINTS], omega_hand)
+            sp *= w * beta
             if sp > best:
                 best = sp
                 bp = p
@@ -413,7 +437,7 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
     k_e, xdot_max, k_r, k_p = prm[0], prm[1], prm[2], prm[3]
     w0, lam_max, damping, v_floor, band, gain = prm[4], prm[5], prm[6], prm[7], prm[8], prm[9]
     brake, v_ref, rise, release = prm[10], prm[11], prm[12], prm[13]
-    d_o, d_c, v_max, z_max = prm[14], prm[15], prm[16], prm[17]
+    d_o, d_c, v_max, z_max, omega_hand = prm[14], prm[15], prm[16], prm[17], prm[18]
     nr = ridx.shape[0]
     x_e = Pd[nr]
     e_x = x_d - x_e
@@ -423,6 +447,8 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
         xdot_e = xdot_e * (xdot_max / sp)
     je = point_jac(J6d, x_e, N_JOINTS)
     push = _push(q, lo, hi, band, gain)
+    if restore:
+        push[N_JOINTS - 1] += w2_restore(q[N_JOINTS - 1], qr[N_JOINTS - 1], k_r, 1.0 - alpha)
     jp, nproj, w, lam = pinv3(je, w0, lam_max)  # unclamped: diagnostics and the closing speed
     dq_task = _matvec7(jp, xdot_e) + _matvec7(nproj, push)
 
@@ -449,7 +475,7 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
     ex_vv = np.zeros(N_JOINTS)
     nx = 0
     if multi and vv_o > 0.0:
-        ex_vj, ex_vv, nx = extra_rows(Ad, J6d, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max)
+        ex_vj, ex_vv, nx = extra_rows(Ad, J6d, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omega_hand)
 
     # parallel system (11), EE closed on the θ_d EE, same clamping as θ_d
     xe_r = Pr[nr]

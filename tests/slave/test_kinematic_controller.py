@@ -428,3 +428,48 @@ def test_row_asks_no_joint_beyond_its_speed_limit(kin):
         zsk = kk._stacked(vjs, vvs, 2, nproj, dq0, p.row_damping, p.row_velocity_floor, p.row_z_max, vmax)
         assert np.abs(zsk - zs).max() < 1e-12
     assert n_capped >= 20, n_capped  # the bound really acted
+
+
+# --- the hand (link 7) and its roll w2 ---------------------------------------------------
+def _hand_collision(ctl, lever, d=0.15):
+    """A collision point on link 7 ``lever`` m from the EE of θ_d, the obstacle d m away
+    sideways (a point of the gripper beside the held EE)."""
+    x_e = ctl.x_e
+    p_cr = x_e + np.array([0.0, 0.0, lever])
+    return ArmCollision(p_cr=p_cr, p_co=p_cr + np.array([0.0, d, 0.0]), d=d, links_above=7, obstacle=True)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_hand_point_is_asked_at_most_omega_times_its_lever(kin, fast):
+    """A point on link 7 can only move by the hand turning about the held EE: its (8)
+    speed is capped at hand_omega_max × its distance from the EE (0.3 m/s × γ otherwise)."""
+    for lever in (0.03, 0.08):
+        ctl = make(kin, fast=fast)
+        ctl.step(DT, ctl.x_e, np.zeros(3), _hand_collision(ctl, lever, d=0.09))
+        sp = float(np.linalg.norm(ctl.xdot_o))
+        assert sp == pytest.approx(KinematicParams().hand_omega_max * lever, rel=1e-6)
+        free = make(kin, fast=fast, params={"hand_omega_max": 100.0})
+        free.step(DT, free.x_e, np.zeros(3), _hand_collision(free, lever, d=0.09))
+        assert float(np.linalg.norm(free.xdot_o)) == pytest.approx(KinematicParams().v_max)  # d < d_c: v_max
+
+
+def _w2_run(kin, fast, total_s=3.0):
+    ctl = make(kin, fast=fast)
+    ctl._q = ctl._q.copy()
+    ctl._q[6] += 0.3  # the hand rolled (as avoidance at the gripper does); θ_r did not
+    x0 = kin.ee_position(ctl._q)
+    out = []
+    for _ in range(int(round(total_s / DT))):
+        q, _ = ctl.step(DT, x0, np.zeros(3), None)
+        out.append([abs(q[6] - ctl.q_p[6]), np.linalg.norm(kin.ee_position(q) - x0), *q])
+    return np.array(out)
+
+
+def test_w2_is_restored_in_joint_space(kin):
+    """S1, E1, W1 and the EE leave w2 free, so (14) alone never brings a rolled hand back;
+    the joint-space term does, with the EE still held."""
+    log = _w2_run(kin, fast=True)
+    assert log[0, 0] > 0.29
+    assert log[-1, 0] < 0.01  # k_r = 2/s: 0.3 rad -> < 0.01 rad within 3 s
+    assert log[:, 1].max() < 1e-4  # EE held throughout
+    assert np.abs(_w2_run(kin, fast=False) - log).max() < 1e-9  # the reference path agrees

@@ -54,7 +54,7 @@ def _status(st, holds: int) -> str:
 def main(args: argparse.Namespace) -> int:
     from common import scenario as scenarios
     from common.netconfig import NetConfig
-    from common.zenoh_bus import ZenohBus
+    from common.zenoh_bus import ZenohBus, with_ingress_limits
     from telerobot.launcher import ChildFailed, Launcher, free_port, wait_port
     from telerobot.warmup import warm_up
 
@@ -92,7 +92,10 @@ def main(args: argparse.Namespace) -> int:
         launcher.start("slave", ["slave", *scen, *client])
         if perceiving:
             launcher.start("perception", ["perception", *scen, *client])
-        bus = ZenohBus.open(NetConfig(mode="client", connect=(router,), listen=()))
+        # progress and readiness need a few states a second, not 1 kHz: Zenoh drops the
+        # rest before they cost this process (and the 2 cores the nodes share) a callback
+        bus = ZenohBus.open(with_ingress_limits(NetConfig(mode="client", connect=(router,), listen=()),
+                                                {"slave/state": 20.0, "perception/collision": 20.0}))
         state = bus.subscribe("slave/state", mode="latest")
         events = bus.subscribe("slave/event", mode="fifo")
         # the operator starts once the arm is live and (with perception) sees: a master

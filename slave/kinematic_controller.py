@@ -190,7 +190,7 @@ class KinematicParams:
     obstacle_speed_max: float = 1.0  # [m/s] clip of one p_co difference quotient (closest-point jumps)
     multi_link: bool = True  # rows for the other links near the obstacle too (False: the closest point only)
     link_memory_s: float = 0.3  # [s] a link's last obstacle point counts, fading, this long after it was closest
-    hand_omega_max: float = 1.0  # [rad/s] a point on link 7 is asked at most this × its distance from the EE
+    hand_omega_max: float = 0.5  # [rad/s] a point on link 7 is asked at most this × its distance from the EE
 
     def __post_init__(self) -> None:
         p = "controller.kinematic"

@@ -60,6 +60,10 @@ class ControllerConfig:
     # after a watchdog hold, x_d goes from the held target to the live one at most this
     # fast on top of the target's own velocity (a jump would drive the arm at xdot_max)
     resume_speed_m_s: float = 0.1  # [m/s]
+    # a live target more than this ahead of x_d (a slave that stalled and now runs its
+    # ticks back to back while the operator went on in wall time, a burst after a delay,
+    # a teleport) is approached the same way; 100 Hz commands at 1 m/s step 10 mm
+    target_jump_m: float = 0.015  # [m]
     dynamic: dict = field(default_factory=dict)  # DynamicParams overrides
     kinematic: dict = field(default_factory=dict)  # KinematicParams overrides
 
@@ -69,6 +73,8 @@ class ControllerConfig:
         require(self.hold_kp >= 0 and self.hold_kd >= 0, "controller.hold_kp/hold_kd must be >= 0")
         require(isinstance(self.resume_speed_m_s, (int, float)) and 0.0 < self.resume_speed_m_s <= 2.0,
                 f"controller.resume_speed_m_s must be in (0, 2] m/s, got {self.resume_speed_m_s!r}")
+        require(isinstance(self.target_jump_m, (int, float)) and 0.0 < self.target_jump_m <= 1.0,
+                f"controller.target_jump_m must be in (0, 1] m, got {self.target_jump_m!r}")
         require(self.reference_start in ("measured", "natural"),
                 f"controller.reference_start {self.reference_start!r}: choose measured or natural")
 

@@ -6,7 +6,10 @@ performance transformation (36). While the watchdog holds, x_d is frozen at its 
 when the hold began and ẋ_d is zero, so the arm holds the last target even if commands
 keep coming (the hold may be for stale perception: moving blind is what it prevents).
 On resume x_d catches up with the live target at ``resume_speed_m_s`` on top of the
-target's own velocity, instead of jumping to it.
+target's own velocity, instead of jumping to it; so does it whenever the live target is
+more than ``target_jump_m`` away (a stalled slave catching up its ticks while the
+operator went on in wall time made x_d step 25 mm: torque saturation, 12 envelope
+violations in a demo on a loaded host).
 """
 from __future__ import annotations
 
@@ -46,7 +49,8 @@ class TwoLevelController:
         self.x_e = self.kin.ee_position(self.q_d)
         self.x_d = self.x_e.copy()
         self._xdot_zero = np.zeros(3)
-        self._catching_up = False  # after a hold: x_d still on its way to the live target
+        self._catching_up = False  # after a hold or a jump: x_d still on its way to the live target
+        self._has_target = False  # a command has set x_d (the first one is not a jump)
         self._started = False  # the envelope starts from the first measured e(0), see step()
         self.collision_filter = CollisionFilter()
         self.nn_failures = 0
@@ -101,8 +105,12 @@ class TwoLevelController:
         """Set x_d from the live command; returns ẋ_d. After a hold, x_d follows the
         command's velocity plus a correction of at most resume_speed_m_s towards it."""
         if not self._catching_up:
-            self.x_d = x_cmd
-            return xdot_cmd
+            # the first target is taken as it is: the run starts from that error (B's step)
+            if not self._has_target or float(np.linalg.norm(x_cmd - self.x_d)) <= self.cfg.target_jump_m:
+                self._has_target = True
+                self.x_d = x_cmd
+                return xdot_cmd
+            self._catching_up = True
         ahead = self.x_d + xdot_cmd * self.dt
         gap = x_cmd - ahead
         n = float(np.linalg.norm(gap))

@@ -46,3 +46,31 @@ def test_without_a_hold_x_d_is_the_command():
         cmd = MasterCommand(x_d=x0 + V * k * DT, xdot_d=V)
         c.step(k * DT, NATURAL_POSTURE.copy(), np.zeros(7), cmd, None)
         np.testing.assert_array_equal(c.x_d, cmd.x_d)
+
+
+def test_a_live_target_that_jumps_is_approached_not_stepped():
+    """A slave that stalled runs its ticks back to back while the operator went on in wall
+    time: the target is suddenly 5 cm ahead. x_d approaches it at resume_speed_m_s; a
+    normal 100 Hz command stream (0.5 m/s: 5 mm a command) is followed exactly."""
+    cfg = ControllerConfig(avoidance=False, restoration=False, resume_speed_m_s=0.1, target_jump_m=0.015)
+    c = TwoLevelController(cfg, NATURAL_POSTURE.copy(), dt=DT)
+    x0 = c.x_e.copy()
+    q, dq = NATURAL_POSTURE.copy(), np.zeros(7)
+    fast = np.array([0.0, -0.5, 0.0])  # [m/s]
+    cmd = None
+    for k in range(200):  # commands every 10 ticks, held in between
+        if k % 10 == 0:
+            cmd = MasterCommand(x_d=x0 + fast * k * DT, xdot_d=fast)
+        c.step(k * DT, q, dq, cmd, None)
+        np.testing.assert_array_equal(c.x_d, cmd.x_d)  # followed, never rate-limited
+    base = c.x_d.copy()
+    jump = MasterCommand(x_d=base + np.array([0.05, 0.0, 0.0]), xdot_d=np.zeros(3))
+    xs = []
+    for k in range(200, 1000):
+        c.step(k * DT, q, dq, jump, None)
+        xs.append(c.x_d.copy())
+    xs = np.array(xs)
+    steps = np.linalg.norm(np.diff(np.vstack([base, xs]), axis=0), axis=1)
+    assert steps.max() <= 0.1 * DT + 1e-12  # at most resume_speed · dt per tick (1e-12 m rounding)
+    assert np.linalg.norm(xs[400] - jump.x_d) > 0.009  # 0.4 s at 0.1 m/s: 4 of 5 cm
+    np.testing.assert_allclose(xs[-1], jump.x_d, atol=1e-12)  # 0.5 s: there, then exact

@@ -102,12 +102,13 @@ class TwoLevelController:
             return np.zeros(7)
 
     def _target(self, x_cmd: np.ndarray, xdot_cmd: np.ndarray) -> np.ndarray:
-        """Set x_d from the live command; returns ẋ_d. After a hold, x_d follows the
-        command's velocity plus a correction of at most resume_speed_m_s towards it."""
+        """Set x_d from the live command; returns ẋ_d. After a hold or a jump of more than
+        target_jump_m, x_d follows the command's velocity plus a correction of at most
+        resume_speed_m_s towards it. The first command is taken as it is: the run starts
+        from that error (B's step)."""
+        first, self._has_target = not self._has_target, True
         if not self._catching_up:
-            # the first target is taken as it is: the run starts from that error (B's step)
-            if not self._has_target or float(np.linalg.norm(x_cmd - self.x_d)) <= self.cfg.target_jump_m:
-                self._has_target = True
+            if first or float(np.linalg.norm(x_cmd - self.x_d)) <= self.cfg.target_jump_m:
                 self.x_d = x_cmd
                 return xdot_cmd
             self._catching_up = True

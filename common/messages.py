@@ -114,13 +114,42 @@ class MasterCommand(Message):
 # --- perception -----------------------------------------------------------------
 @dataclass(frozen=True, kw_only=True, eq=False)
 class ArmCollision:
-    """Closest robot/obstacle point pair for one arm."""
+    """Closest robot/obstacle point pair for one arm.
 
+    Optionally also per link (``link_d``, ``link_p_co``; both empty = not sent, as by
+    senders older than these fields): for link j = 1..7 (numbered like ``links_above``:
+    segment joint point j-1 -> j, 7 = wrist, gripper and payload) at index j-1, the
+    distance from its surface to the closest obstacle point over all obstacles and that
+    point; NO_OBSTACLE_DISTANCE_M (and the point 0) where the link has none. With two
+    obstacles at once the main pair names only one of them: these let the slave avoid
+    the other with the links it is near (``slave.kinematic_controller``, multi_link).
+    """
+
+    N_LINKS: ClassVar[int] = 7
     p_cr: np.ndarray = F(S.vec(3, -_POS, _POS, "collision point on the robot [m]"), np.zeros(3))
     p_co: np.ndarray = F(S.vec(3, -_POS, _POS, "collision point on the obstacle [m]"), np.zeros(3))
     d: float = F(S.f64(0.0, _POS, "distance between them [m]"), NO_OBSTACLE_DISTANCE_M)
     links_above: int = F(S.i64(0, 7, "number of joints above p_cr (l of the paper)"), 0)
     obstacle: bool = F(S.boolean("an obstacle is seen"), False)
+    link_d: np.ndarray = F(S.optional(S.vec(7, 0.0, _POS, "per link 1..7: distance to its closest obstacle "
+                                                           "point [m], NO_OBSTACLE_DISTANCE_M for none"),
+                                      np.zeros(0)), np.zeros(0))
+    link_p_co: np.ndarray = F(S.optional(S.mat(3, 7, -_POS, _POS, "per link 1..7: its closest obstacle "
+                                                                  "point [m]", min_rows=7),
+                                         np.zeros((0, 3))), np.zeros((0, 3)))
+
+    @property
+    def has_links(self) -> bool:
+        """Per-link data present (``link_d``, ``link_p_co``)."""
+        return len(self.link_d) == self.N_LINKS
+
+    @staticmethod
+    def check_record(kw: dict) -> None:
+        """Decoding: link_d and link_p_co come together or not at all."""
+        nd, npc = len(kw.get("link_d", ())), len(kw.get("link_p_co", ()))
+        if nd != npc:
+            raise S._Invalid("wrong shape", f"link_d has {nd} values, link_p_co {npc} rows (need both 7 or "
+                             "both absent)", "link_p_co")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import base64
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -41,6 +41,7 @@ class Spec:
     encode: Callable[[Any], Any]
     schema: dict
     default: Any = None
+    optional: bool = False  # may be absent (-> the dataclass default); not encoded when empty
 
 
 def _num(x: Any) -> float:
@@ -185,14 +186,16 @@ def vec(n: int, lo: float | None = None, hi: float | None = None, desc: str = ""
 
 
 def mat(cols: int, max_rows: int = 100_000, lo: float | None = None, hi: float | None = None,
-        desc: str = "") -> Spec:
-    """A (k, cols) float matrix with 0 <= k <= max_rows -> read-only ndarray."""
+        desc: str = "", min_rows: int = 0) -> Spec:
+    """A (k, cols) float matrix with min_rows <= k <= max_rows -> read-only ndarray."""
 
     def decode(x: Any) -> np.ndarray:
         if not isinstance(x, (list, tuple)):
             raise _Invalid("wrong type", f"expected list of rows, got {type(x).__name__}")
         if len(x) > max_rows:
             raise _Invalid("too long", f"{len(x)} > {max_rows} rows")
+        if len(x) < min_rows:
+            raise _Invalid("wrong shape", f"{len(x)} < {min_rows} rows")
         if len(x) == 0:
             return np.zeros((0, cols))
         for row in x:
@@ -204,9 +207,31 @@ def mat(cols: int, max_rows: int = 100_000, lo: float | None = None, hi: float |
     item = _number_schema("number", lo, hi)
     row = {"type": "array", "items": item, "minItems": cols, "maxItems": cols}
     sch = {"type": "array", "items": row, "maxItems": max_rows}
+    if min_rows:
+        sch["minItems"] = min_rows
     if desc:
         sch["description"] = desc
     return Spec(decode, _encode_array, sch)
+
+
+def optional(spec: Spec, empty: Any) -> Spec:
+    """``spec`` or nothing: the field may be absent or an empty list, both decoding to
+    ``empty`` (read-only, e.g. ``np.zeros(0)``), and an empty value is not encoded at
+    all, so records without it stay as small as, and identical to, those of before it
+    existed. Anything else must satisfy ``spec``."""
+    empty = np.array(empty)
+    empty.flags.writeable = False
+    inner = spec.decode
+
+    def decode(x: Any) -> Any:
+        if isinstance(x, (list, tuple)) and len(x) == 0:
+            return empty
+        return inner(x)
+
+    sch = {"anyOf": [{"type": "array", "items": {"type": "number"}, "maxItems": 0}, spec.schema]}
+    if "description" in spec.schema:
+        sch["description"] = spec.schema["description"] + " (optional: absent or [] = none)"
+    return replace(spec, decode=decode, schema=sch, optional=True)
 
 
 def ivec(max_len: int = 100_000, lo: int | None = None, hi: int | None = None, desc: str = "") -> Spec:
@@ -311,6 +336,14 @@ def _specs(cls: type) -> tuple:
     return cached
 
 
+def _has_optional(cls: type) -> bool:
+    cached = cls.__dict__.get("_optional_cache")
+    if cached is None:
+        cached = any(sp.optional for _, sp in _specs(cls))
+        setattr(cls, "_optional_cache", cached)
+    return cached
+
+
 def decode_record(cls: type, x: Any) -> Any:
     """Validate a plain dict against ``cls``'s specs and build the dataclass."""
     if not isinstance(x, dict):
@@ -323,16 +356,30 @@ def decode_record(cls: type, x: Any) -> Any:
     kw = {}
     for name, sp in specs:
         if name not in x:
+            if sp.optional:
+                continue  # the dataclass default
             raise _Invalid("missing field", sub=name)
         try:
             kw[name] = sp.decode(x[name])
         except _Invalid as exc:
             raise _Invalid(exc.reason, exc.detail, name + (f".{exc.sub}" if exc.sub else "")) from None
+    check = getattr(cls, "check_record", None)  # cross-field consistency: raises _Invalid
+    if check is not None:
+        check(kw)
     return cls(**kw)
 
 
 def encode_record(obj: Any) -> dict:
-    return {name: sp.encode(getattr(obj, name)) for name, sp in _specs(type(obj))}
+    cls = type(obj)
+    if not _has_optional(cls):
+        return {name: sp.encode(getattr(obj, name)) for name, sp in _specs(cls)}
+    out = {}
+    for name, sp in _specs(cls):
+        v = getattr(obj, name)
+        if sp.optional and len(v) == 0:
+            continue  # absent: the same record as before the field existed
+        out[name] = sp.encode(v)
+    return out
 
 
 def json_schema(cls: type) -> dict:
@@ -340,7 +387,7 @@ def json_schema(cls: type) -> dict:
     sch: dict = {
         "type": "object",
         "properties": {name: sp.schema for name, sp in specs},
-        "required": [name for name, _ in specs],
+        "required": [name for name, sp in specs if not sp.optional],
         "additionalProperties": False,
     }
     if cls.__doc__:

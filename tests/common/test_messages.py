@@ -22,6 +22,8 @@ def _strategy_for(spec: S.Spec):
 
 def _from_schema(sch: dict):
     t = sch.get("type")
+    if "anyOf" in sch:  # an optional field: empty or the spec's own form
+        return st.one_of(*[_from_schema(s) for s in sch["anyOf"]])
     if "enum" in sch:
         return st.sampled_from(sch["enum"])
     if t == "number":
@@ -42,8 +44,11 @@ def _from_schema(sch: dict):
         n_min = sch.get("minItems", 0)
         n_max = min(sch.get("maxItems", 8), 8)
         return st.lists(_from_schema(sch["items"]), min_size=n_min, max_size=max(n_min, n_max))
-    if t == "object" and "required" in sch:
-        return st.fixed_dictionaries({k: _from_schema(v) for k, v in sch["properties"].items()})
+    if t == "object" and "required" in sch:  # fields not required (optional) may be absent
+        req = set(sch["required"])
+        props = sch["properties"].items()
+        return st.fixed_dictionaries({k: _from_schema(v) for k, v in props if k in req},
+                                     optional={k: _from_schema(v) for k, v in props if k not in req})
     if t == "object":  # keyed records: any subset of the keys
         props = sch["properties"]
         return st.dictionaries(st.sampled_from(sorted(props)), _from_schema(next(iter(props.values()))),
@@ -62,6 +67,11 @@ def _fixup(cls, d: dict) -> dict:
     if cls.TYPE == "DepthImage":  # data length must match the image size
         d["width"], d["height"] = 4, 2
         d["data"] = bytes(16)
+    if cls.TYPE == "CollisionInfo":  # per-link fields come together or not at all
+        for a in d["arms"].values():
+            if len(a.get("link_d", [])) != len(a.get("link_p_co", [])):
+                a.pop("link_d", None)
+                a.pop("link_p_co", None)
     if cls.TYPE == "Superpixels":  # one size and label per centroid
         n = len(d["centroids"])
         d["sizes"] = (d["sizes"] + [1] * n)[:n]
@@ -172,3 +182,57 @@ def test_topic_registry():
     assert type_for_topic("master/event").TYPE == "Event"
     with pytest.raises(MessageError):
         type_for_topic("no/such/topic")
+
+
+# --- ArmCollision per-link fields (optional) ---------------------------------------
+def _per_link_info():
+    from common.messages import ArmCollision, CollisionInfo
+    rng = np.random.default_rng(11)
+    link_d = np.array([10.0, 10.0, 0.21, 0.18, 0.35, 10.0, 0.19])
+    link_p_co = rng.uniform(-1.0, 1.0, (7, 3))
+    arm = ArmCollision(p_cr=np.array([0.3, -0.4, 0.7]), p_co=np.array([0.3, -0.58, 0.7]), d=0.18,
+                       links_above=4, obstacle=True, link_d=link_d, link_p_co=link_p_co)
+    return CollisionInfo(arms={"right": arm, "left": ArmCollision()}), link_d, link_p_co
+
+
+def test_per_link_fields_round_trip_and_are_absent_when_empty():
+    from common.messages import CollisionInfo
+    info, link_d, link_p_co = _per_link_info()
+    back = CollisionInfo.from_bytes(info.to_bytes())
+    r, left = back.arms["right"], back.arms["left"]
+    assert r.has_links and not left.has_links
+    np.testing.assert_array_equal(r.link_d, link_d)  # float64 on the wire: exact
+    np.testing.assert_array_equal(r.link_p_co, link_p_co)
+    assert r.link_d.shape == (7,) and r.link_p_co.shape == (7, 3) and not r.link_p_co.flags.writeable
+    assert left.link_d.shape == (0,) and left.link_p_co.shape == (0, 3)
+    # an arm without them is encoded without the keys: byte for byte what an older sender sent
+    enc = back.to_dict()["arms"]
+    assert "link_d" in enc["right"] and "link_d" not in enc["left"] and "link_p_co" not in enc["left"]
+    jsonschema.validate(back.to_json_value(), CollisionInfo.json_schema())
+    # an old record (no such keys) and an explicit [] both decode as "absent"
+    old = info.to_dict()
+    old["arms"] = {a: {k: v for k, v in r.items() if not k.startswith("link_")} for a, r in old["arms"].items()}
+    assert not CollisionInfo.from_dict(old).arms["right"].has_links
+    empty = info.to_dict()
+    empty["arms"]["right"]["link_d"], empty["arms"]["right"]["link_p_co"] = [], []
+    assert not CollisionInfo.from_dict(empty).arms["right"].has_links
+    # the per-link data stays small: 7 + 21 float64 over msgpack, < 300 bytes per arm
+    assert len(info.to_bytes()) - len(CollisionInfo.from_dict(old).to_bytes()) < 300
+
+
+@pytest.mark.parametrize("field,bad", [
+    ("link_d", [0.1] * 6), ("link_d", [0.1] * 8), ("link_d", [float("nan")] + [0.1] * 6),
+    ("link_d", [float("inf")] + [0.1] * 6), ("link_d", [-0.1] + [0.1] * 6), ("link_d", ["a"] + [0.1] * 6),
+    ("link_d", [True] + [0.1] * 6), ("link_d", 0.1), ("link_d", None),
+    ("link_p_co", [[0.0, 0.0, 0.0]] * 6), ("link_p_co", [[0.0, 0.0, 0.0]] * 8), ("link_p_co", [[0.0, 0.0]] * 7),
+    ("link_p_co", [[float("nan"), 0.0, 0.0]] + [[0.0, 0.0, 0.0]] * 6), ("link_p_co", [[1e9, 0.0, 0.0]] * 7),
+    ("link_p_co", [0.0] * 7), ("link_p_co", "x"),
+    ("link_p_co", []),  # link_d without link_p_co
+])
+def test_per_link_fields_reject_bad_shapes_and_values(field, bad):
+    from common.messages import CollisionInfo
+    d = _per_link_info()[0].to_dict()
+    d["arms"]["right"][field] = bad
+    with pytest.raises(MessageError) as ei:
+        CollisionInfo.from_bytes(msgpack.packb(d, use_bin_type=True))
+    assert ei.value.field.startswith("arms.right.link_"), ei.value

@@ -24,6 +24,14 @@ a cost independent of the box size. Sampling the surface at a fixed pitch made a
 with a table- or wall-sized box take 20-200 ms (tens of thousands of samples x 7
 segments x 2 arms), and a grid of samples overestimates d by up to ~pitch^2 / (4 d)
 over a face.
+
+Per link (``link_d``, ``link_p_cr``, ``link_p_co``, (7,) and (7, 3)): the same estimate
+for each segment on its own, over every obstacle point and box: its distance to its
+nearest obstacle point (de-biased like d, from the ``k_nearest`` distances *to that
+segment*, collected in the same pass over the points as the main pair: nearly free) and
+that pair; ``max_distance`` and zero points for a segment with none. The reported link's
+entry is the main pair itself. With two obstacles near different links the main pair
+names only the nearer; these carry the other (``slave.kinematic_controller``, multi_link).
 """
 from __future__ import annotations
 
@@ -65,13 +73,23 @@ class ArmCollisionEstimate:
     d: float  # [m] |p_cr - p_co|
     links_above: int  # l: number of joints above p_cr (1..7), 0 when no obstacle
     obstacle: bool  # an obstacle point was seen
+    link_d: np.ndarray | None = None  # (7,) [m] per link (segment k = link k+1), max_distance for none
+    link_p_cr: np.ndarray | None = None  # (7, 3) [m] its point on that link's capsule surface
+    link_p_co: np.ndarray | None = None  # (7, 3) [m] its closest obstacle point
 
 
 @nb.njit(cache=True)
-def arm_distances(pts, prad, J, R, dist, seg, tpar):
+def arm_distances(pts, prad, J, R, dist, seg, tpar, kd, ki):
     """For each point (a sphere of radius prad, 0 for a plain point): surface distance
     to the arm, the segment index (0-based) and the segment parameter of the closest
-    axis point."""
+    axis point. Per segment k also the K = kd.shape[1] smallest surface distances to
+    it, ascending, in kd[k] and their point indices in ki[k] (inf and -1 past the
+    number of points; kd, ki are filled here)."""
+    K = kd.shape[1]
+    for k in range(kd.shape[0]):
+        for r in range(K):
+            kd[k, r] = np.inf
+            ki[k, r] = -1
     for n in range(pts.shape[0]):
         best = np.inf
         bk = -1
@@ -83,6 +101,14 @@ def arm_distances(pts, prad, J, R, dist, seg, tpar):
                 best = d
                 bk = k
                 bt = t
+            if d < kd[k, K - 1]:  # insert into segment k's K nearest
+                r = K - 1
+                while r > 0 and kd[k, r - 1] > d:
+                    kd[k, r] = kd[k, r - 1]
+                    ki[k, r] = ki[k, r - 1]
+                    r -= 1
+                kd[k, r] = d
+                ki[k, r] = n
         dist[n] = best
         seg[n] = bk
         tpar[n] = bt
@@ -166,12 +192,16 @@ def segment_box_distance(p, q, centre, R, h):
 
 
 @nb.njit(cache=True)
-def arm_box_distances(centres, rots, halves, J, R, dist, seg, tpar, closest):
+def arm_box_distances(centres, rots, halves, J, R, dist, seg, tpar, closest, ld, lt, lq):
     """For each box: surface distance to the arm (capsule radius subtracted), the
     segment index (0-based), the segment parameter and the closest box point. A later
     segment must be nearer by more than ``TIE_TOL`` (1e-9 m): two links of one radius
     meeting at a joint tie when the joint is nearest, and the tie goes to the lower link
-    (as the argmin of the ground truth's per-link distances), not to rounding."""
+    (as the argmin of the ground truth's per-link distances), not to rounding. Per
+    segment k also the nearest box's surface distance ld[k] (inf: no box), segment
+    parameter lt[k] and closest point lq[k] (filled here)."""
+    for k in range(ld.shape[0]):
+        ld[k] = np.inf
     for n in range(centres.shape[0]):
         best = np.inf
         for k in range(J.shape[0] - 1):
@@ -182,6 +212,10 @@ def arm_box_distances(centres, rots, halves, J, R, dist, seg, tpar, closest):
                 seg[n] = k
                 tpar[n] = t
                 closest[n] = c
+            if d < ld[k]:
+                ld[k] = d
+                lt[k] = t
+                lq[k] = c
         dist[n] = best
 
 
@@ -196,8 +230,20 @@ def _warm_up() -> None:
     if not _warm:
         J = np.arange(24.0).reshape(8, 3)
         arm_box_distances(np.zeros((1, 3)), np.eye(3)[None], np.ones((1, 3)), J, np.ones(7),
-                          np.empty(1), np.empty(1, np.int64), np.empty(1), np.empty((1, 3)))
+                          np.empty(1), np.empty(1, np.int64), np.empty(1), np.empty((1, 3)),
+                          np.empty(7), np.empty(7), np.empty((7, 3)))
         _warm = True
+
+
+def _pair(J, R, s, t, q, d):
+    """(p_cr, p_co) for obstacle point q nearest to segment s at parameter t: p_cr on the
+    capsule surface facing q, p_co = p_cr + d n along the same normal."""
+    axis_pt = J[s] + t * (J[s + 1] - J[s])
+    v = q - axis_pt
+    nv = np.linalg.norm(v)
+    n = v / nv if nv > 1e-12 else np.array([0.0, 0.0, 1.0])
+    p_cr = axis_pt + R[s] * n
+    return p_cr, p_cr + d * n
 
 
 class CollisionPointFinder:
@@ -230,6 +276,8 @@ class CollisionPointFinder:
         nbox = 0 if boxes is None else int(np.shape(boxes[0])[0])
         if m == 0 and nbox == 0:
             return self.none()
+        kd = np.empty((N_SEGMENTS, self.config.k_nearest))
+        ki = np.empty((N_SEGMENTS, self.config.k_nearest), np.int64)
         if m:
             P = np.ascontiguousarray(obstacle_points, dtype=np.float64)
             prad = (np.zeros(m) if point_radii is None
@@ -237,15 +285,18 @@ class CollisionPointFinder:
             dist = np.empty(m)
             seg = np.empty(m, np.int64)
             tpar = np.empty(m)
-            arm_distances(P, prad, J, R, dist, seg, tpar)
+            arm_distances(P, prad, J, R, dist, seg, tpar, kd, ki)
             i = int(np.argmin(dist))
+        lbd = np.full(N_SEGMENTS, np.inf)
+        lbt = np.zeros(N_SEGMENTS)
+        lbq = np.zeros((N_SEGMENTS, 3))
         if nbox:
             bd = np.empty(nbox)
             bseg = np.empty(nbox, np.int64)
             bt = np.empty(nbox)
             bq = np.empty((nbox, 3))
             arm_box_distances(*(np.ascontiguousarray(b, dtype=np.float64) for b in boxes),
-                              J, R, bd, bseg, bt, bq)
+                              J, R, bd, bseg, bt, bq, lbd, lbt, lbq)
             b = int(np.argmin(bd))
         if nbox and (m == 0 or bd[b] <= dist[i]):
             # a fitted box is nearest: an exact model
@@ -257,13 +308,45 @@ class CollisionPointFinder:
                 d = float(max(0.0, dist[i]))
             else:
                 d = self._measured_distance(dist, exact, point_sigma)
-        axis_pt = J[s] + t * (J[s + 1] - J[s])
-        v = q - axis_pt
-        nv = np.linalg.norm(v)
-        n = v / nv if nv > 1e-12 else np.array([0.0, 0.0, 1.0])
-        p_cr = axis_pt + R[s] * n
-        p_co = p_cr + d * n
-        return ArmCollisionEstimate(p_cr, p_co, d, s + 1, True)
+        p_cr, p_co = _pair(J, R, s, t, q, d)
+        ld, lcr, lco = self._per_link(J, R, kd, ki, P if m else None, exact, point_sigma, lbd, lbt, lbq)
+        ld[s], lcr[s], lco[s] = d, p_cr, p_co  # the reported link: the main pair itself
+        return ArmCollisionEstimate(p_cr, p_co, d, s + 1, True, ld, lcr, lco)
+
+    def _per_link(self, J, R, kd, ki, P, exact, point_sigma, lbd, lbt, lbq):
+        """(link_d (7,), link_p_cr (7, 3), link_p_co (7, 3)): per segment, its nearest
+        box (exact) or measured points (de-biased like ``_measured_distance``, from the
+        k nearest to that segment), whichever is nearer; max_distance and 0 for none."""
+        cfg = self.config
+        ld = np.full(N_SEGMENTS, cfg.max_distance)
+        lcr = np.zeros((N_SEGMENTS, 3))
+        lco = np.zeros((N_SEGMENTS, 3))
+        for k in range(N_SEGMENTS):
+            j = int(ki[k, 0]) if P is not None else -1
+            if j >= 0 and kd[k, 0] < lbd[k]:
+                q = P[j]
+                a, ab = J[k], J[k + 1] - J[k]
+                den = float(ab @ ab)
+                t = min(max(float((q - a) @ ab) / den, 0.0), 1.0) if den > 1e-18 else 0.0
+                if exact is not None and exact[j]:
+                    d = float(kd[k, 0])
+                else:
+                    idx = ki[k]
+                    keep = idx >= 0
+                    if exact is not None:  # the measured ones of the k nearest (j is one)
+                        keep &= ~exact[np.maximum(idx, 0)]
+                    dm = kd[k][keep]
+                    if point_sigma is not None and cfg.noise_band > 0.0:
+                        dm = dm[dm <= dm[0] + cfg.noise_band * float(point_sigma[j])]
+                    d = float(np.mean(dm))
+            elif np.isfinite(lbd[k]):
+                q, t, d = lbq[k], float(lbt[k]), float(lbd[k])
+            else:
+                continue
+            d = min(max(0.0, d), cfg.max_distance)
+            lcr[k], lco[k] = _pair(J, R, k, t, q, d)
+            ld[k] = d
+        return ld, lcr, lco
 
     def _measured_distance(self, dist, exact, point_sigma) -> float:
         """d from the measured points' surface distances ``dist``: the mean of the k

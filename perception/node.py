@@ -3,7 +3,8 @@
 Reads ``world/state`` (latest; only to synthesise the depth image, standing in for the
 real sensor) and ``slave/state`` (latest; the controlled arm's joint angles for the
 robot skeleton, as on the real robot), and at 30 Hz publishes ``perception/collision``
-(both arms), ``perception/superpixels`` and, when enabled, ``perception/depth``.
+(both arms; the closest pair and, per link, each link's closest obstacle point),
+``perception/superpixels`` and, when enabled, ``perception/depth``.
 
 The left arm is not controlled and not in ``slave/state``: its skeleton uses the
 ``world/state`` joint angles. The cloud is moved into the robot frame with a T robot <-
@@ -157,9 +158,11 @@ class PerceptionNode(Node):
         for arm in ARMS:
             e = res.arms[arm]
             if e.obstacle:
+                per_link = {} if e.link_d is None else {
+                    "link_d": np.clip(e.link_d, 0.0, NO_OBSTACLE_DISTANCE_M), "link_p_co": e.link_p_co}
                 arms[arm] = ArmCollision(p_cr=e.p_cr, p_co=e.p_co,
                                          d=float(min(max(e.d, 0.0), NO_OBSTACLE_DISTANCE_M)),
-                                         links_above=int(e.links_above), obstacle=True)
+                                         links_above=int(e.links_above), obstacle=True, **per_link)
             else:
                 arms[arm] = ArmCollision()
         self._frames_obstacle += any(a.obstacle for a in arms.values())

@@ -203,3 +203,81 @@ def test_finder_measures_a_box_model_in_closed_form():
     near = np.array([0.5 * (a + b) + n * (R[4] + 0.03)])
     est3 = finder.find(near, J, R, point_sigma=np.full(1, 0.003), boxes=boxes)
     assert est3.d == pytest.approx(0.03, abs=1e-9) and est3.links_above == 5
+
+
+def _brute_link_minima(pts, J, R):
+    """(7, M) surface distance of every point to every arm segment, by plain numpy."""
+    out = np.empty((7, len(pts)))
+    for k in range(7):
+        a, ab = J[k], J[k + 1] - J[k]
+        t = np.clip((pts - a) @ ab / (ab @ ab), 0.0, 1.0)
+        out[k] = np.linalg.norm(pts - (a + t[:, None] * ab), axis=1) - R[k]
+    return out
+
+
+def _two_obstacle_cloud(seed):
+    """Points on two spheres: one 10 cm from the forearm (link 5), one 15 cm from the
+    upper arm (link 3); each link's closest point is on one of them."""
+    J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
+    rng = np.random.default_rng(seed)
+    clouds = []
+    for k, gap, r in ((4, 0.10, 0.05), (2, 0.15, 0.04)):
+        mid = 0.5 * (J[k] + J[k + 1])
+        n = np.cross(J[k + 1] - J[k], [0.0, 0.0, 1.0])
+        n /= np.linalg.norm(n)
+        v = rng.standard_normal((3000, 3))
+        clouds.append(mid + n * (R[k] + gap + r) + r * v / np.linalg.norm(v, axis=1, keepdims=True))
+    return J, R, np.vstack(clouds)
+
+
+def test_per_link_minima_match_brute_force_on_two_obstacles():
+    """Exact (model) points on two spheres near links 5 and 3: per link, link_d is the
+    brute-force minimum surface distance over all points (1e-9 m), link_p_co that very
+    point, link_p_cr on the link's capsule surface with |p_cr - p_co| = d; the main pair
+    is the nearer sphere's (link 5) and appears as link 5's entry. Measured points: the
+    mean of the k = 4 nearest to each segment (brute force, 1e-9 m)."""
+    J, R, pts = _two_obstacle_cloud(3)
+    D = _brute_link_minima(pts, J, R)
+    finder = CollisionPointFinder()
+    est = finder.find(pts, J, R, exact=np.ones(len(pts), bool))
+    assert est.links_above == 5 and est.d == pytest.approx(0.10, abs=2e-3)
+    assert est.link_d.shape == (7,) and est.link_p_co.shape == (7, 3) and est.link_p_cr.shape == (7, 3)
+    np.testing.assert_allclose(est.link_d, D.min(axis=1), atol=1e-9)
+    np.testing.assert_allclose(est.link_p_co, pts[D.argmin(axis=1)], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(est.link_p_co - est.link_p_cr, axis=1), est.link_d, atol=1e-9)
+    for k in range(7):  # p_cr on the capsule surface of link k+1
+        a, ab = J[k], J[k + 1] - J[k]
+        t = np.clip((est.link_p_cr[k] - a) @ ab / (ab @ ab), 0, 1)
+        assert np.linalg.norm(est.link_p_cr[k] - (a + t * ab)) == pytest.approx(R[k], abs=1e-9)
+    np.testing.assert_allclose(est.link_p_co[4], est.p_co, atol=1e-12)
+    assert est.link_d[4] == est.d
+    # the second obstacle is link 3's nearest, ~0.15 m away (not the reported one)
+    assert est.link_d[2] == pytest.approx(0.15, abs=2e-3) and np.linalg.norm(est.link_p_co[2] - est.p_co) > 0.2
+    # measured points: each link's d is the mean of its own k nearest
+    est_m = finder.find(pts, J, R)
+    k_mean = np.sort(D, axis=1)[:, :finder.config.k_nearest].mean(axis=1)
+    np.testing.assert_allclose(np.delete(est_m.link_d, 4), np.delete(k_mean, 4), atol=1e-9)
+    assert est_m.link_d[4] == est_m.d and est_m.links_above == 5
+
+
+def test_per_link_minima_with_a_box_match_a_dense_brute_force():
+    """Points of one sphere by the forearm plus a fitted table box under the arm: per
+    link the nearer of the two, the box distance checked against a dense sampling of
+    each segment (1e-4 m: 20000 samples per segment)."""
+    J, R, pts = _two_obstacle_cloud(4)
+    pts = pts[:3000]  # the forearm sphere only
+    low = np.minimum(J[:-1, 2], J[1:, 2]) - R
+    h = np.array([1.0, 0.6, 0.02])
+    centre = np.array([0.6, -0.2, low.min() - 0.12 - h[2]])
+    est = CollisionPointFinder().find(pts, J, R, exact=np.ones(len(pts), bool),
+                                      boxes=(centre[None], np.eye(3)[None], h[None]))
+    t = np.linspace(0.0, 1.0, 20001)[:, None]
+    box = np.empty(7)
+    for k in range(7):
+        s = J[k] + t * (J[k + 1] - J[k])
+        box[k] = np.linalg.norm(np.maximum(np.abs(s - centre) - h, 0.0), axis=1).min() - R[k]
+    want = np.minimum(_brute_link_minima(pts, J, R).min(axis=1), box)
+    np.testing.assert_allclose(est.link_d, want, atol=1e-4)
+    assert (box < _brute_link_minima(pts, J, R).min(axis=1)).any()  # the box is some link's nearest
+    assert (box > _brute_link_minima(pts, J, R).min(axis=1)).any()  # and the sphere another's
+    np.testing.assert_allclose(np.linalg.norm(est.link_p_co - est.link_p_cr, axis=1), est.link_d, atol=1e-9)

@@ -19,7 +19,13 @@ frame rate — enough to saturate joint torques. This filter makes the signal co
   ``release_speed`` (an obstacle seen farther away for one noisy frame does not switch
   avoidance off and on; one really leaving at up to that speed is followed exactly);
 * "no obstacle" is a distance rising at that speed, so α and γ(d) fade out over a few
-  tens of milliseconds instead of dropping to zero; past ``forget_m`` it is None.
+  tens of milliseconds instead of dropping to zero; past ``forget_m`` it is None;
+* per link (``ArmCollision.link_d``, ``link_p_co``, when the selected frame has them):
+  each link's obstacle point gets the same lag ``tau_s`` and its distance the same
+  fall-at-once, rise-at-``release_speed`` rule; a link that had no point (never, or
+  its distance past ``forget_m``) takes a new one as it comes, not lagging from an old
+  one elsewhere. A link the frame has no point for keeps its point while its distance
+  rises. Frames without per-link data give none (as before these fields existed).
 """
 from __future__ import annotations
 
@@ -56,6 +62,8 @@ class CollisionFilter:
         self._last_raw: ArmCollision | None = None
         self._frames: deque = deque(maxlen=params.median_frames)  # consecutive frames that saw it
         self._sel: ArmCollision | None = None
+        self._link_p_co: np.ndarray | None = None  # (7, 3) [m] per-link points (None: no per-link data)
+        self._link_d = np.full(7, NO_OBSTACLE_DISTANCE_M)  # [m] their filtered distances
 
     def _select(self, raw: ArmCollision | None) -> ArmCollision | None:
         """The frame to follow: the median-d one of the last frames (see the module doc)."""
@@ -91,8 +99,39 @@ class CollisionFilter:
                 self._p_cr += a * (sel.p_cr - self._p_cr)
                 self._p_co += a * (sel.p_co - self._p_co)
             self._links = int(sel.links_above)
+        self._step_links(dt, sel)
         self._d = min(d_raw, self._d + self.p.release_speed * dt)
         if self._p_cr is None or self._d > self.p.forget_m:
             self._d = max(self._d, self.p.forget_m)  # and stays forgotten until something is near
             return None
-        return ArmCollision(p_cr=self._p_cr.copy(), p_co=self._p_co.copy(), d=self._d, links_above=self._links, obstacle=True)
+        if self._link_p_co is None:
+            return ArmCollision(p_cr=self._p_cr.copy(), p_co=self._p_co.copy(), d=self._d,
+                                links_above=self._links, obstacle=True)
+        return ArmCollision(p_cr=self._p_cr.copy(), p_co=self._p_co.copy(), d=self._d, links_above=self._links,
+                            obstacle=True, link_d=np.minimum(self._link_d, NO_OBSTACLE_DISTANCE_M),
+                            link_p_co=self._link_p_co.copy())
+
+    def _step_links(self, dt: float, sel: ArmCollision | None) -> None:
+        """The per-link points and distances (module doc); sel None: none seen now."""
+        rise = self.p.release_speed * dt
+        if sel is not None and len(getattr(sel, "link_d", ())) != 7:
+            self._link_p_co = None  # a sender without per-link data
+            self._link_d[:] = NO_OBSTACLE_DISTANCE_M
+            return
+        if sel is None:
+            if self._link_p_co is not None:
+                self._link_d = np.minimum(self._link_d + rise, NO_OBSTACLE_DISTANCE_M)
+            return
+        raw_d = np.asarray(sel.link_d, float)
+        raw_p = np.asarray(sel.link_p_co, float)
+        has = raw_d < NO_OBSTACLE_DISTANCE_M
+        if self._link_p_co is None:
+            self._link_p_co = np.zeros((7, 3))
+            self._link_d[:] = NO_OBSTACLE_DISTANCE_M
+        fresh = has & (self._link_d > self.p.forget_m)  # had none: take the new point as it is
+        lag = has & ~fresh
+        a = 1.0 - math.exp(-dt / self.p.tau_s) if self.p.tau_s > 0 else 1.0
+        self._link_p_co[fresh] = raw_p[fresh]
+        self._link_p_co[lag] += a * (raw_p[lag] - self._link_p_co[lag])
+        self._link_d = np.minimum(np.where(has, raw_d, NO_OBSTACLE_DISTANCE_M),
+                                  np.minimum(self._link_d + rise, NO_OBSTACLE_DISTANCE_M))

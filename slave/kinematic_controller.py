@@ -384,6 +384,7 @@ class KinematicController:
         self._v_co = ObstacleVelocity(params.obstacle_velocity_tau_s, params.obstacle_speed_max)
         self._radii = arm_radii(kin.arm)
         self._ridx = list(RESTORATION_POINTS)
+        self._bad_links_logged = False  # per-link collision data unusable: warned once
         self._parallel = ParallelSystem(kin, self.limits, params.k_p, params.w0, params.lambda_max,
                                         RESTORATION_POINTS)
         if self.fast:
@@ -461,7 +462,10 @@ class KinematicController:
     def _obstacle(self, dt, collision):
         """(d, α, n, |ẋ_o| of (8), β_near, n·v_co, l, p_cr, p_co) for this tick; zeros
         when nothing is near. The gate β itself needs the task velocity (in the tick).
-        Also keeps the per-link memory of obstacle points (``link_weights``)."""
+        Also keeps the per-link memory of obstacle points (``link_weights``): the
+        reported link's p_co and, when the collision carries per-link data
+        (``ArmCollision.link_d``, ``link_p_co``), every link's own point within d_o, so
+        a second obstacle near another link gets that link's row (multi_link)."""
         p = self.params
         self._mem_age += dt
         if collision is None or not collision.obstacle:
@@ -473,6 +477,21 @@ class KinematicController:
             return d_meas, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3, _ZERO3
         p_cr = np.asarray(collision.p_cr, dtype=float)
         p_co = np.asarray(collision.p_co, dtype=float)
+        link_d = getattr(collision, "link_d", None)
+        if link_d is not None and len(link_d) == N_JOINTS:
+            # per-link data (two obstacles near two links: the main pair names one):
+            # every link with its own obstacle point within d_o remembers it now
+            link_p_co = np.asarray(collision.link_p_co, dtype=float)
+            link_d = np.asarray(link_d, dtype=float)
+            if (link_d.shape == (N_JOINTS,) and link_p_co.shape == (N_JOINTS, 3)
+                    and math.isfinite(link_p_co.sum() + link_d.sum())):
+                near = link_d < p.d_o
+                self._mem[near] = link_p_co[near]
+                self._mem_age[near] = 0.0
+            elif not self._bad_links_logged:
+                self._bad_links_logged = True
+                log.warning("collision per-link data of shape %s / %s or not finite: ignored",
+                            link_d.shape, link_p_co.shape)
         if int(collision.links_above) >= 1:
             self._mem[int(collision.links_above) - 1] = p_co
             self._mem_age[int(collision.links_above) - 1] = 0.0

@@ -478,3 +478,80 @@ def test_w2_is_restored_in_joint_space(kin):
     assert log[-1, 0] < 0.01  # k_r = 2/s: 0.3 rad -> < 0.01 rad within 3 s
     assert log[:, 1].max() < 1e-4  # EE held throughout
     assert np.abs(_w2_run(kin, fast=False) - log).max() < 1e-9  # the reference path agrees
+
+
+# --- per-link collision data (two obstacles at two links) -----------------------------
+def _two_spheres(kin):
+    """Sphere A 14 cm outside the elbow link (3), sphere B 19 cm inside the forearm
+    (link 5, the other side): bending the elbow away from A swings the forearm to B."""
+    from slave.kinematic_controller import arm_radii
+    R, pts = arm_radii(), kin.joint_points(NATURAL_POSTURE)
+
+    def place(k, gap, side):
+        a, b = pts[k], pts[k + 1]
+        n = np.cross(b - a, [0.0, 0.0, 1.0])
+        n *= side * np.sign(n[1]) / np.linalg.norm(n)
+        return 0.5 * (a + b) + n * (R[k] + gap + 0.05)
+
+    return R, [(place(2, 0.14, -1.0), 0.05), (place(4, 0.19, 1.0), 0.05)]
+
+
+def _per_link_truth(pts, R, spheres):
+    """(7,) surface distance of each link to its nearest sphere, (7, 3) that sphere's
+    point, (7, len(spheres)) every link-sphere distance."""
+    d, pc, dd = np.full(7, 10.0), np.zeros((7, 3)), np.zeros((7, len(spheres)))
+    for k in range(7):
+        a, ab = pts[k], pts[k + 1] - pts[k]
+        for i, (c, r) in enumerate(spheres):
+            p = a + np.clip((c - a) @ ab / (ab @ ab), 0.0, 1.0) * ab
+            dd[k, i] = np.linalg.norm(c - p) - r - R[k]
+            if dd[k, i] < d[k]:
+                d[k], pc[k] = dd[k, i], c + r * (p - c) / np.linalg.norm(p - c)
+    return d, pc, dd
+
+
+def _two_sphere_run(kin, per_link, fast, far_links=False, ticks=1500):
+    R, spheres = _two_spheres(kin)
+    ctl = make(kin, fast=fast)
+    x0 = ctl.x_e.copy()
+    ee = 0.0
+    for _ in range(ticks):
+        pts = kin.joint_points(ctl.theta_d)
+        d, pc, _ = _per_link_truth(pts, R, spheres)
+        k = int(np.argmin(d))  # the main pair: the nearest link and sphere only
+        a, ab = pts[k], pts[k + 1] - pts[k]
+        p = a + np.clip((pc[k] - a) @ ab / (ab @ ab), 0.0, 1.0) * ab
+        n = (p - pc[k]) / np.linalg.norm(p - pc[k])
+        kw = {}
+        if per_link:
+            kw = dict(link_d=np.full(7, 10.0) if far_links else d, link_p_co=pc)
+        col = ArmCollision(p_cr=pc[k] + d[k] * n, p_co=pc[k], d=float(d[k]), links_above=k + 1, obstacle=True, **kw)
+        ctl.step(DT, x0, None, col)
+        ee = max(ee, float(np.linalg.norm(ctl.x_e - x0)))
+    return ctl, _per_link_truth(kin.joint_points(ctl.theta_d), R, spheres)[2], ee
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_per_link_data_gives_both_links_their_rows(kin, fast):
+    """Two obstacles at two links, perception's main pair always naming the nearer (A at
+    link 3): without per-link data link 5 gets no row against B and the elbow's escape
+    from A drives it 1.5+ cm towards B; with it link 5 moves away from B too (> 3 mm)
+    while link 3 still moves away from A (> 1.5 cm), both within 1.5 s, EE held < 0.1 mm."""
+    R, spheres = _two_spheres(kin)
+    start = _per_link_truth(kin.joint_points(NATURAL_POSTURE), R, spheres)[2]
+    assert start[2, 0] == pytest.approx(0.14, abs=1e-9) and start[4, 1] == pytest.approx(0.19, abs=1e-9)
+    _, without, ee0 = _two_sphere_run(kin, per_link=False, fast=fast)
+    _, with_, ee1 = _two_sphere_run(kin, per_link=True, fast=fast)
+    assert without[4, 1] < start[4, 1] - 0.015  # the failure: link 5 pushed into B
+    assert with_[4, 1] > start[4, 1] + 0.003  # link 5 now moves away from B
+    assert with_[4, 1] > without[4, 1] + 0.015
+    assert with_[2, 0] > start[2, 0] + 0.015 and without[2, 0] > start[2, 0] + 0.015  # link 3 away from A
+    assert ee0 < 1e-4 and ee1 < 1e-4
+
+
+def test_per_link_data_beyond_d_o_changes_nothing(kin):
+    """Per-link data with every link beyond d_o remembers nothing: θ_d bitwise as without."""
+    a, _, _ = _two_sphere_run(kin, per_link=False, fast=True, ticks=300)
+    b, _, _ = _two_sphere_run(kin, per_link=True, fast=True, far_links=True, ticks=300)
+    assert np.array_equal(a.theta_d, b.theta_d) and np.array_equal(a.dtheta_d, b.dtheta_d)
+

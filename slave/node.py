@@ -190,11 +190,17 @@ class SlaveNode(Node):
                           contacts_total=self.contact_steps)
 
     def _truth_collision(self, now_ns: int) -> CollisionInfo:
-        cp = self.sim.closest_points() if self.obstacles else None
-        if cp is None or not np.isfinite(cp[0]).all():
+        """The true closest pair and, per link, each link's closest obstacle point (as
+        perception sends them; a link with none within the sim's cutoff: distance
+        NO_OBSTACLE_DISTANCE_M, point 0)."""
+        res = self.sim.closest_points_per_link() if self.obstacles else None
+        if res is None or not np.isfinite(res[0][0]).all():
             return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": ArmCollision()})
-        p_cr, p_co, d, l = cp
+        (p_cr, p_co, d, l), link_d, _, link_p_co = res
+        seen = np.isfinite(link_p_co).all(axis=1)
+        link_d = np.where(seen, np.clip(link_d, 0.0, NO_OBSTACLE_DISTANCE_M), NO_OBSTACLE_DISTANCE_M)
+        link_p_co = np.where(seen[:, None], link_p_co, 0.0)
         arm = ArmCollision(p_cr=p_cr, p_co=p_co, d=float(min(max(d, 0.0), NO_OBSTACLE_DISTANCE_M)),
-                           links_above=int(l), obstacle=True)
+                           links_above=int(l), obstacle=True, link_d=link_d, link_p_co=link_p_co)
         return CollisionInfo(frame_stamp_ns=now_ns, arms={"right": arm})
 

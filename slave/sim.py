@@ -262,6 +262,31 @@ class BaxterSim:
         links = int(self._links_above[best_g]) if best_g >= 0 else 0
         return best_ft[:3], best_ft[3:], float(best), links
 
+    def closest_points_per_link(self) -> tuple[tuple, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(``closest_points()``, link_d (7,), link_p_arm (7, 3), link_p_obs (7, 3)) in
+        one pass over the arm–obstacle geom pairs, None without obstacles: per link j =
+        1..7 (index j-1, numbered like links_above) the signed distance from its geoms
+        to the nearest obstacle, over all obstacles, and that pair of points; a link
+        with nothing within DISTANCE_CUTOFF has the cutoff and NaN points."""
+        if self._obs_geoms.size == 0:
+            return None
+        self._sync()
+        m, d, ft = self._model, self._data, self._fromto
+        link_d = np.full(7, DISTANCE_CUTOFF)
+        link_ft = np.full((7, 6), np.nan)
+        best, best_ft, best_g = DISTANCE_CUTOFF, np.full(6, np.nan), -1
+        for ga in self._arm_geoms:
+            j = int(self._links_above[ga]) - 1
+            for go in self._obs_geoms:
+                ft[:] = 0.0
+                dist = mujoco.mj_geomDistance(m, d, int(ga), int(go), DISTANCE_CUTOFF, ft)
+                if dist < best:
+                    best, best_ft, best_g = dist, ft.copy(), int(ga)
+                if 0 <= j < 7 and dist < link_d[j]:
+                    link_d[j], link_ft[j] = dist, ft
+        links = int(self._links_above[best_g]) if best_g >= 0 else 0
+        return (best_ft[:3], best_ft[3:], float(best), links), link_d, link_ft[:, :3], link_ft[:, 3:]
+
     def min_distance(self) -> float:
         """True arm–obstacle distance [m] (signed), math.inf without obstacles."""
         cp = self.closest_points()

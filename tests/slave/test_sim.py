@@ -226,3 +226,31 @@ def test_config_validation():
         sim.set_obstacle_position("nope", (0, 0, 0))
     with pytest.raises(ConfigError):
         sim.reset([9.0] * 7)
+
+
+def test_closest_points_per_link_with_two_obstacles():
+    """A ball 8 cm outside the elbow link and a box 12 cm under the hand: the main
+    tuple is closest_points() exactly; per link, the distance is the smaller of the
+    one-obstacle sims' (each a scene of its own, DIST_TOL), each link's point pair lies
+    on the obstacle that is nearer to it (|p_obs - p_arm| = d), and both obstacles are
+    some link's nearest."""
+    q = rm.NATURAL_POSTURE
+    pts = ArmKinematics("right").joint_points(q)
+    ball = ObstacleSpec("ball", "sphere", (0.05,), ObstaclePath.fixed(tuple(0.5 * (pts[2] + pts[3]) + [0.0, -0.2, 0.0])))
+    box = ObstacleSpec("table", "box", (0.3, 0.3, 0.02), ObstaclePath.fixed(tuple(pts[7] + [0.0, 0.0, -0.2])))
+    sims = [BaxterSim(SimConfig(obstacles=obs, initial_q=tuple(q))) for obs in ([ball, box], [ball], [box])]
+    both, only_ball, only_box = (s.closest_points_per_link() for s in sims)
+    main = sims[0].closest_points()
+    for a, b in zip(both[0], main):
+        np.testing.assert_array_equal(a, b)
+    assert both[1].min() == main[2] and both[1].argmin() + 1 == main[3]
+    want = np.minimum(only_ball[1], only_box[1])
+    np.testing.assert_allclose(both[1], want, atol=DIST_TOL)
+    on_ball = only_ball[1] < only_box[1]
+    assert on_ball.any() and (~on_ball).any()
+    np.testing.assert_allclose(np.linalg.norm(both[3] - both[2], axis=1), both[1], atol=DIST_TOL)
+    for j in np.flatnonzero(on_ball):
+        np.testing.assert_allclose(both[3][j], only_ball[3][j], atol=DIST_TOL)
+    for j in np.flatnonzero(~on_ball):
+        np.testing.assert_allclose(both[3][j], only_box[3][j], atol=DIST_TOL)
+    assert BaxterSim(SimConfig()).closest_points_per_link() is None

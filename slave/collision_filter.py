@@ -64,6 +64,9 @@ class CollisionFilter:
         self._sel: ArmCollision | None = None
         self._link_p_co: np.ndarray | None = None  # (7, 3) [m] per-link points (None: no per-link data)
         self._link_d = np.full(7, NO_OBSTACLE_DISTANCE_M)  # [m] their filtered distances
+        self._link_sel: ArmCollision | None = None  # the frame the targets below are from
+        self._link_target = np.zeros((7, 3))  # [m] per-link points the lag goes to
+        self._link_target_d = np.full(7, NO_OBSTACLE_DISTANCE_M)  # [m] and distances
 
     def _select(self, raw: ArmCollision | None) -> ArmCollision | None:
         """The frame to follow: the median-d one of the last frames (see the module doc)."""
@@ -108,30 +111,36 @@ class CollisionFilter:
             return ArmCollision(p_cr=self._p_cr.copy(), p_co=self._p_co.copy(), d=self._d,
                                 links_above=self._links, obstacle=True)
         return ArmCollision(p_cr=self._p_cr.copy(), p_co=self._p_co.copy(), d=self._d, links_above=self._links,
-                            obstacle=True, link_d=np.minimum(self._link_d, NO_OBSTACLE_DISTANCE_M),
-                            link_p_co=self._link_p_co.copy())
+                            obstacle=True, link_d=self._link_d.copy(), link_p_co=self._link_p_co.copy())
 
     def _step_links(self, dt: float, sel: ArmCollision | None) -> None:
-        """The per-link points and distances (module doc); sel None: none seen now."""
-        rise = self.p.release_speed * dt
-        if sel is not None and len(getattr(sel, "link_d", ())) != 7:
-            self._link_p_co = None  # a sender without per-link data
-            self._link_d[:] = NO_OBSTACLE_DISTANCE_M
-            return
-        if sel is None:
-            if self._link_p_co is not None:
-                self._link_d = np.minimum(self._link_d + rise, NO_OBSTACLE_DISTANCE_M)
-            return
-        raw_d = np.asarray(sel.link_d, float)
-        raw_p = np.asarray(sel.link_p_co, float)
-        has = raw_d < NO_OBSTACLE_DISTANCE_M
+        """The per-link points and distances (module doc); sel None: none seen now.
+        The targets change only with the selected frame (30 Hz): worked out then, so a
+        tick is one lag and one min over (7, 3) and (7,) arrays (~3 µs)."""
+        if sel is not self._link_sel or self._link_p_co is None:
+            self._link_sel = sel
+            if sel is not None and len(getattr(sel, "link_d", ())) != 7:
+                self._link_p_co = None  # a sender without per-link data
+                return
+            if self._link_p_co is None:
+                if sel is None:
+                    return
+                self._link_p_co = np.zeros((7, 3))
+                self._link_d = np.full(7, NO_OBSTACLE_DISTANCE_M)
+            if sel is None:  # nothing seen: points held, distances rise
+                self._link_target = self._link_p_co.copy()
+                self._link_target_d = np.full(7, NO_OBSTACLE_DISTANCE_M)
+            else:
+                raw_d = np.asarray(sel.link_d, float)
+                has = raw_d < NO_OBSTACLE_DISTANCE_M
+                fresh = has & (self._link_d > self.p.forget_m)  # had none: the new point as it is
+                raw_p = np.asarray(sel.link_p_co, float)
+                self._link_p_co[fresh] = raw_p[fresh]
+                self._link_target = np.where(has[:, None], raw_p, self._link_p_co)  # none: held
+                self._link_target_d = np.where(has, raw_d, NO_OBSTACLE_DISTANCE_M)
         if self._link_p_co is None:
-            self._link_p_co = np.zeros((7, 3))
-            self._link_d[:] = NO_OBSTACLE_DISTANCE_M
-        fresh = has & (self._link_d > self.p.forget_m)  # had none: take the new point as it is
-        lag = has & ~fresh
+            return
         a = 1.0 - math.exp(-dt / self.p.tau_s) if self.p.tau_s > 0 else 1.0
-        self._link_p_co[fresh] = raw_p[fresh]
-        self._link_p_co[lag] += a * (raw_p[lag] - self._link_p_co[lag])
-        self._link_d = np.minimum(np.where(has, raw_d, NO_OBSTACLE_DISTANCE_M),
-                                  np.minimum(self._link_d + rise, NO_OBSTACLE_DISTANCE_M))
+        self._link_p_co += a * (self._link_target - self._link_p_co)
+        # falls at once, rises at release_speed; never past NO_OBSTACLE_DISTANCE_M (the targets' cap)
+        self._link_d = np.minimum(self._link_target_d, self._link_d + self.p.release_speed * dt)

@@ -58,7 +58,8 @@ class ObstacleVelocity:
         """Advance by dt [s]; p_co [m] of this tick's collision message (None: no obstacle,
         the estimate restarts). A sample counts as new when p_co changed."""
         if p_co is None:
-            self.reset()
+            if self._last is not None:  # already reset otherwise: nothing to allocate at 1 kHz
+                self.reset()
             return self.v
         self._since += dt
         if self._last is None:

@@ -375,15 +375,8 @@ class DynamicController:
             self.transform.clip_count += 1
         d = self.diag
         d.t = t
-        d.e_theta = V[_E].copy()
-        d.rho = V[_RHO].copy()
-        d.eta = V[_ETA].copy()
-        d.v_d = V[_VD].copy()
-        d.v_d_dot = V[_AD].copy()
-        d.e_v = V[_EV].copy()
-        d.tau_nn = V[_TNN].copy()
-        d.tau_barrier = V[_BAR].copy()
-        d.tau = V[_TAU].copy()
+        out = V[_E:].copy()  # one copy per tick; the diagnostics are rows of it, never mutated later
+        (d.e_theta, d.rho, d.eta, d.v_d, d.v_d_dot, d.e_v, d.tau_barrier, d.tau_nn, d.tau) = out
         d.envelope_ratio = float(f[0])
         d.clipped = clipped
         d.clip_count = self.transform.clip_count

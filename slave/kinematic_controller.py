@@ -131,7 +131,7 @@ from common.robot_model import (ARM_LINKS, JOINT_LOWER, JOINT_UPPER, NATURAL_POS
                                 VELOCITY_LIMITS, capsules)
 from slave.approach import ObstacleVelocity, near_gate
 from slave.joint_clamping import clamped_solve
-from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, avoiding_speed, hand_speed_cap, tick, w2_restore
+from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, avoiding_speed, hand_speed_cap, tick_fk, w2_restore
 from slave.parallel_system import JointLimits, ParallelSystem
 from slave.pinv import damped_pinv_auto
 
@@ -391,6 +391,7 @@ class KinematicController:
             self._snap_d = FKSnapshot(kin, RESTORATION_POINTS)
             self._snap_r = FKSnapshot(kin, RESTORATION_POINTS)
             self._ridx_arr = np.array(RESTORATION_POINTS, dtype=np.int64)
+            self._fk_args = self._snap_d.chain_args() + self._snap_d.kernel_args() + self._snap_r.kernel_args()
             prm = {**{f: getattr(params, f) for f in PARAM_NAMES}, "limit_band": self.limits.band}
             self._prm = np.array([float(prm[f]) for f in PARAM_NAMES])
         log.info("kinematic level: %s, avoidance=%s, restoration=%s, fast=%s",
@@ -539,14 +540,12 @@ class KinematicController:
         n, speed, b_near, v_obs_n, l, p_cr, p_co, d = ob
         # one compiled signature: numba types read-only arrays separately
         x_d, xdot_d, n, p_cr, p_co = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, n, p_cr, p_co))
-        sd.update(self._q)
-        sr.update(par.q)
         (q_new, dq, qr_new, e_x, xdot_e, self.xdot_o, self._beta_close, self.beta, self.z_o, self.z_r,
-         self.manipulability, self.damping) = tick(
-            self._q, par.q, float(dt), x_d, xdot_d, sd.J6, sd.P, sr.J6, sr.P, n, float(speed),
+         self.manipulability, self.damping) = tick_fk(
+            *self._fk_args, self._q, par.q, float(dt), x_d, xdot_d, n, float(speed),
             float(b_near), float(v_obs_n), float(self._beta_close), l, p_cr, alpha, restore,
-            self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax, sd.A, self._radii, float(d), p_co,
-            self._mem, self.link_weights(), self.params.multi_link)
+            self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax, self._radii, float(d), p_co,
+            self._mem, self._mem_age, self.params.link_memory_s, self.params.multi_link)
         par.points, par.x_e, par.q = sr.P[:-1].copy(), sr.P[-1].copy(), qr_new
         self.x_e, self.e_x, self.xdot_e = sd.P[-1].copy(), e_x, xdot_e
         return q_new, dq

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from common.kinematics import ArmKinematics
-from slave.fk_kernel import ArmFK
+from slave.fk_kernel import ArmFK, fk_chain
 
 N_JOINTS = 7
 
@@ -50,6 +50,14 @@ class FKSnapshot:
         self._fk.update(q)
         self.P[:-1] = self.A[self._idx]
         self.P[-1] = self.A[N_JOINTS]
+
+    def kernel_args(self) -> tuple[np.ndarray, ...]:
+        """(A, R_last, J6, P): the arrays ``tick_fk`` updates in place for this posture."""
+        return self.A, self._fk.R_last, self.J6, self.P
+
+    def chain_args(self) -> tuple[np.ndarray, ...]:
+        """(rot_p, pos_p, ee_local) of the chain, as ``fk_chain`` takes them."""
+        return self._fk.rot_p, self._fk.pos_p, self._fk.ee_local
 
 
 @njit(cache=True)
@@ -503,3 +511,30 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
         if q_new[i] != q_int[i]:
             dq[i] = (q_new[i] - q[i]) / dt
     return q_new, dq, qr_new, e_x, xdot_e, xdot_o, beta_f, beta, z_o, z_r, w, lam
+
+
+@njit(cache=True)
+def _snapshot(rot_p, pos_p, ee_local, q, A, R_last, J6, P, ridx):
+    fk_chain(rot_p, pos_p, ee_local, q, A, R_last, J6, True)
+    for r in range(ridx.shape[0]):
+        for a in range(3):
+            P[r, a] = A[ridx[r], a]
+    for a in range(3):
+        P[ridx.shape[0], a] = A[N_JOINTS, a]
+
+
+@njit(cache=True)
+def tick_fk(rot_p, pos_p, ee_local, Ad, Rd, J6d, Pd, Ar, Rr, J6r, Pr, q, qr, dt, x_d, xdot_d, ndir, speed,
+            beta_near, v_obs_n, beta_prev, l, p_cr, alpha, restore, ridx, prm, lo, hi, vmax, radii, d, p_co,
+            mem, mem_age, memory_s, multi):
+    """``FKSnapshot.update`` of θ_d and θ_r, the link weights of ``mem`` (1 − age /
+    memory_s, floored at 0) and ``tick``, in one call: each compiled call from Python
+    costs microseconds of argument unboxing, and a cold cache after the NN tick makes
+    that worse. Same arguments as ``tick`` otherwise; returns what it returns."""
+    _snapshot(rot_p, pos_p, ee_local, q, Ad, Rd, J6d, Pd, ridx)
+    _snapshot(rot_p, pos_p, ee_local, qr, Ar, Rr, J6r, Pr, ridx)
+    mem_w = np.empty(N_JOINTS)
+    for j in range(N_JOINTS):
+        mem_w[j] = max(0.0, 1.0 - mem_age[j] / memory_s)
+    return tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs_n, beta_prev, l, p_cr,
+                alpha, restore, ridx, prm, lo, hi, vmax, Ad, radii, d, p_co, mem, mem_w, multi)

@@ -14,6 +14,7 @@ violations in a demo on a loaded host).
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
@@ -108,13 +109,13 @@ class TwoLevelController:
         from that error (B's step)."""
         first, self._has_target = not self._has_target, True
         if not self._catching_up:
-            if first or float(np.linalg.norm(x_cmd - self.x_d)) <= self.cfg.target_jump_m:
+            if first or math.dist(x_cmd, self.x_d) <= self.cfg.target_jump_m:
                 self.x_d = x_cmd
                 return xdot_cmd
             self._catching_up = True
         ahead = self.x_d + xdot_cmd * self.dt
         gap = x_cmd - ahead
-        n = float(np.linalg.norm(gap))
+        n = math.hypot(*gap)
         step = self.cfg.resume_speed_m_s * self.dt
         if n <= step:
             self._catching_up = False

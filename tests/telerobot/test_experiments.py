@@ -194,7 +194,9 @@ def test_bad_set_key_is_a_usage_error_before_any_run(tmp_path):
 def test_quick_suite_B_D(tmp_path, capsys):
     out = tmp_path / "exp"
     t0 = time.perf_counter()
-    rc = _cli("--out", str(out), "--quick", "--only", "B,D", "--jobs", "2")
+    # the suite's plumbing is under test, not perception: D's Kinect pipeline (~1 s of CPU per
+    # simulated second) made this the slowest test of the suite; C and the demo cover it
+    rc = _cli("--out", str(out), "--quick", "--only", "B,D", "--jobs", "2", "--set", "perception.source=truth")
     elapsed = time.perf_counter() - t0
     assert rc == 0
     err = capsys.readouterr().err

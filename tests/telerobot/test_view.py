@@ -61,6 +61,15 @@ def yellow_mask(img: np.ndarray) -> np.ndarray:
 
 
 # ============================================================================ fixtures
+def _display_ready(display: str) -> bool:
+    from PIL import ImageGrab
+    try:
+        ImageGrab.grab(xdisplay=display)
+    except OSError:
+        return False
+    return True
+
+
 @pytest.fixture(scope="module")
 def xvfb():
     exe = shutil.which("Xvfb")
@@ -78,6 +87,9 @@ def xvfb():
         wait_for(lambda: os.path.exists(f"/tmp/.X11-unix/X{n}") or proc.poll() is not None, 10, "Xvfb socket")
         if proc.poll() is not None:
             pytest.skip(f"Xvfb did not start: {proc.stderr.read().decode()[-300:]}")
+        # the socket appears before the server takes clients: on a loaded host the view's
+        # GLFW init then failed ("no display"); wait until a client can grab the screen
+        wait_for(lambda: _display_ready(f":{n}") or proc.poll() is not None, 20, "Xvfb accepting clients")
         yield f":{n}"
     finally:
         proc.terminate()

@@ -90,6 +90,10 @@ Choices (the paper leaves them open):
   whether such a row got in flipped from tick to tick (a 3 mm/s row stepped θ̇_d by
   0.9 rad/s; C3 capsule sweep case with Kinect: 17 envelope violations, 0 now). A departure
   from the paper (its (8)-(10) have one point); ``multi_link = false`` gives the single row.
+  With several obstacles the single reported pair hops between them; so perception (and
+  the truth source) also send each link's own closest obstacle point (``link_p_co``), and
+  every link within d_o remembers its own point each frame (two balls at the elbow and
+  the forearm, Kinect: 262 envelope violations before, 0 with per-link points).
 * The hand (link 7: wrist, gripper, payload) is rigid with the held EE: the null space
   can move a point p_cr on it only by turning the hand about the EE, so at |ẋ_o| it
   needs ω = |ẋ_o| / |p_cr − x_e|, and the wrist centre, 0.27 m from the EE, then moves at

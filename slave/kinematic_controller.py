@@ -104,6 +104,12 @@ Choices (the paper leaves them open):
   violations with d ≥ 0.16 m all along (random sweep cases whose obstacle passes the
   hand; ``tools/sweep``). So (8) on link 7 (the reported point and the other-link row
   alike) is capped at ``hand_omega_max`` × |p − x_e| (``kinematic_kernel.hand_speed_cap``).
+* Link 1 (S0 → S1) likewise moves only by s0: a point p on it pushed along n is asked at
+  most ``base_omega_max`` × |n · (axis × (p − origin))|, what s0 at that rate gives it
+  (``kinematic_kernel.base_speed_cap``). Without the cap, a sphere 17 cm below the
+  shoulder made link 1 the closest link and its row (at 0.15 m/s, on a point ~5 cm from
+  the s0 axis) stepped θ̇_d to 0.9 rad/s: 11.1 mm of EE deviation (random sweep seed 11,
+  R02); 6.1 mm with it.
 * w2 restored in joint space. (14) restores S1, E1, W1; with the EE they fix s0..w1,
   but not w2, the hand's roll, which only avoidance at the hand turns (the EE is on
   w2's axis: J_e's w2 column is ~0, w2 is a null-space direction of its own). Such a
@@ -135,7 +141,8 @@ from common.robot_model import (ARM_LINKS, JOINT_LOWER, JOINT_UPPER, NATURAL_POS
                                 VELOCITY_LIMITS, capsules)
 from slave.approach import ObstacleVelocity, near_gate
 from slave.joint_clamping import clamped_solve
-from slave.kinematic_kernel import PARAM_NAMES, FKSnapshot, avoiding_speed, hand_speed_cap, tick_fk, w2_restore
+from slave.kinematic_kernel import (PARAM_NAMES, FKSnapshot, avoiding_speed, base_speed_cap, hand_speed_cap,
+                                    tick_fk, w2_restore)
 from slave.parallel_system import JointLimits, ParallelSystem
 from slave.pinv import damped_pinv_auto
 
@@ -195,6 +202,7 @@ class KinematicParams:
     multi_link: bool = True  # rows for the other links near the obstacle too (False: the closest point only)
     link_memory_s: float = 0.3  # [s] a link's last obstacle point counts, fading, this long after it was closest
     hand_omega_max: float = 0.5  # [rad/s] a point on link 7 is asked at most this × its distance from the EE
+    base_omega_max: float = 1.0  # [rad/s] a point on link 1 is asked at most the speed along n that s0 turning this fast gives it
 
     def __post_init__(self) -> None:
         p = "controller.kinematic"
@@ -224,6 +232,7 @@ class KinematicParams:
         require(self.obstacle_speed_max > 0, f"{p}.obstacle_speed_max must be > 0 [m/s]")
         require(self.link_memory_s > 0, f"{p}.link_memory_s must be > 0 [s]")
         require(self.hand_omega_max > 0, f"{p}.hand_omega_max must be > 0 [rad/s]")
+        require(self.base_omega_max > 0, f"{p}.base_omega_max must be > 0 [rad/s]")
 
 
 def row_speed_cap(row: np.ndarray, z_max: float, vmax: np.ndarray | None) -> float:
@@ -307,12 +316,13 @@ def avoidance_null_motion(v: np.ndarray, jac: np.ndarray, extra: list[tuple[np.n
 
 def other_link_rows(pts: np.ndarray, radii: np.ndarray, l: int, d: float, p_co: np.ndarray,
                     mem: np.ndarray, mem_w: np.ndarray, beta: float, p: "KinematicParams",
-                    point_jacobian) -> list[tuple[np.ndarray, np.ndarray]]:
+                    point_jacobian, s0_axis: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """[(v_k, J_k)] of the links other than the reported l (the readable form of
     ``slave.kinematic_kernel.extra_rows``): for segment j (pts[j] → pts[j+1], link j+1)
     its closest point to p_co (weight 1) or to the point remembered for it (mem[j],
     weight mem_w[j]), d_j = max(surface distance, d), v = w β γ(d_j) v_max along the
-    outward normal; ``point_jacobian(j, point)`` is the (3, 7) Jacobian on link j+1."""
+    outward normal; ``point_jacobian(j, point)`` is the (3, 7) Jacobian on link j+1; on
+    link 7 at most ``hand_speed_cap``, on link 1 at most ``base_speed_cap`` about s0_axis."""
     out = []
     for j in range(N_JOINTS):
         if j + 1 == l:
@@ -331,6 +341,8 @@ def other_link_rows(pts: np.ndarray, radii: np.ndarray, l: int, d: float, p_co: 
             sp = avoiding_speed(max(nrm - radii[j], d), p.d_o, p.d_c, p.v_max)
             if j + 1 == N_JOINTS:
                 sp = hand_speed_cap(sp, q, pts[N_JOINTS], p.hand_omega_max)
+            elif j == 0:
+                sp = base_speed_cap(sp, q, (q - o) / nrm, pts[0], s0_axis, p.base_omega_max)
             sp *= w * beta
             if sp > 0.0 and (best is None or sp > best[0]):
                 best = (sp, q, (q - o) / nrm)
@@ -387,6 +399,8 @@ class KinematicController:
                                   band=params.limit_band, gain=params.limit_gain, brake=params.limit_brake)
         self._v_co = ObstacleVelocity(params.obstacle_velocity_tau_s, params.obstacle_speed_max)
         self._radii = arm_radii(kin.arm)
+        r0, self._s0_origin = kin.link_pose(np.zeros(N_JOINTS), 0)  # s0 turns about a fixed world axis
+        self._s0_axis = np.ascontiguousarray(r0[:, 2])
         self._ridx = list(RESTORATION_POINTS)
         self._bad_links_logged = False  # per-link collision data unusable: warned once
         self._parallel = ParallelSystem(kin, self.limits, params.k_p, params.w0, params.lambda_max,
@@ -509,6 +523,8 @@ class KinematicController:
         speed = avoiding_speed(d, p.d_o, p.d_c, p.v_max)
         if int(collision.links_above) == N_JOINTS and speed > 0.0:
             speed = hand_speed_cap(speed, p_cr, self.x_e, p.hand_omega_max)
+        elif int(collision.links_above) == 1 and speed > 0.0 and self._n_last is not None:
+            speed = base_speed_cap(speed, p_cr, self._n_last, self._s0_origin, self._s0_axis, p.base_omega_max)
         if speed == 0.0 or self._n_last is None:
             return d_meas, alpha, _ZERO3, 0.0, 0.0, 0.0, 0, p_cr, p_co
         n = self._n_last
@@ -587,7 +603,7 @@ class KinematicController:
             xdot_o = (beta * speed) * n
             if p.multi_link and float(xdot_o @ xdot_o) > 0.0:
                 extra = other_link_rows(pts, self._radii, l, d, p_co, self._mem, self.link_weights(), beta, p,
-                                        lambda j, pt: kin.point_jacobian(q, j, pt))
+                                        lambda j, pt: kin.point_jacobian(q, j, pt), self._s0_axis)
 
         if restore:  # Jacobians at θ_d before the parallel system moves the FK cache to θ_r
             j_r = np.vstack([kin.point_jacobian(q, i - 1, pts[i]) for i in self._ridx])

@@ -30,7 +30,7 @@ W2_RESTORE_MAX = 0.5  # [rad/s] cap of the joint-space restoring speed of w2 (``
 PARAM_NAMES = ("k_e", "xdot_max", "k_r", "k_p", "w0", "lambda_max", "row_damping",
                "row_velocity_floor", "limit_band", "limit_gain", "limit_brake",
                "approach_speed_ref", "approach_rise_s", "approach_release_s", "d_o", "d_c", "v_max",
-               "row_z_max", "hand_omega_max")
+               "row_z_max", "hand_omega_max", "base_omega_max")
 
 
 class FKSnapshot:
@@ -318,12 +318,26 @@ def hand_speed_cap(speed, p, x_e, omega_max):
 
 
 @njit(cache=True)
-def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omega_hand):
+def base_speed_cap(speed, p, n, origin, axis, omega_max):
+    """|ẋ_o| [m/s] for a point p on link 1 (S0 → S1, which only s0 moves) pushed along
+    the unit n: at most omega_max × |n · (axis × (p − origin))|, the speed along n that
+    s0 turning at omega_max [rad/s] gives p (s0 axis through ``origin`` along ``axis``).
+    Near the axis, or with n along it, link 1 cannot get away however fast s0 turns."""
+    rx, ry, rz = p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]
+    tx = axis[1] * rz - axis[2] * ry
+    ty = axis[2] * rx - axis[0] * rz
+    tz = axis[0] * ry - axis[1] * rx
+    return min(speed, omega_max * abs(n[0] * tx + n[1] * ty + n[2] * tz))
+
+
+@njit(cache=True)
+def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omega_hand, omega_base):
     """Avoidance rows of the links other than the reported one (l): for arm segment j
     (joint point j → j+1, radius radii[j], link j+1) its closest point p to an obstacle
     point o, d_j = max(|p − o| − radii[j], d), speed w β γ(d_j) v_max along (p − o)/|p − o|,
     o the current p_co (w = 1) or the point remembered for that link (``mem[j]``, weight
-    ``mem_w[j]``), whichever asks more; on link 7 at most ``hand_speed_cap`` (omega_hand).
+    ``mem_w[j]``), whichever asks more; on link 7 at most ``hand_speed_cap`` (omega_hand),
+    on link 1 at most ``base_speed_cap`` (omega_base).
     d_j is never below the reported d (the closest distance). Returns (rows vᵀJ_j (7, 7),
     vᵀv (7,), count)."""
     vj = np.zeros((N_JOINTS, N_JOINTS))
@@ -355,6 +369,8 @@ def extra_rows(A, J6, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omeg
             sp = avoiding_speed(max(nrm - radii[j], d), d_o, d_c, v_max)
             if j + 1 == N_JOINTS:
                 sp = hand_speed_cap(sp, p, A[N_JOINTS], omega_hand)
+            elif j == 0:
+                sp = base_speed_cap(sp, p, diff / nrm, A[0], J6[3:6, 0], omega_base)
             sp *= w * beta
             if sp > best:
                 best = sp
@@ -445,7 +461,7 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
     k_e, xdot_max, k_r, k_p = prm[0], prm[1], prm[2], prm[3]
     w0, lam_max, damping, v_floor, band, gain = prm[4], prm[5], prm[6], prm[7], prm[8], prm[9]
     brake, v_ref, rise, release = prm[10], prm[11], prm[12], prm[13]
-    d_o, d_c, v_max, z_max, omega_hand = prm[14], prm[15], prm[16], prm[17], prm[18]
+    d_o, d_c, v_max, z_max, omega_hand, omega_base = prm[14], prm[15], prm[16], prm[17], prm[18], prm[19]
     nr = ridx.shape[0]
     x_e = Pd[nr]
     e_x = x_d - x_e
@@ -483,7 +499,8 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
     ex_vv = np.zeros(N_JOINTS)
     nx = 0
     if multi and vv_o > 0.0:
-        ex_vj, ex_vv, nx = extra_rows(Ad, J6d, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omega_hand)
+        ex_vj, ex_vv, nx = extra_rows(Ad, J6d, radii, l, d, p_co, mem, mem_w, beta, d_o, d_c, v_max, omega_hand,
+                                     omega_base)
 
     # parallel system (11), EE closed on the θ_d EE, same clamping as θ_d
     xe_r = Pr[nr]

@@ -555,3 +555,26 @@ def test_per_link_data_beyond_d_o_changes_nothing(kin):
     b, _, _ = _two_sphere_run(kin, per_link=True, fast=True, far_links=True, ticks=300)
     assert np.array_equal(a.theta_d, b.theta_d) and np.array_equal(a.dtheta_d, b.dtheta_d)
 
+
+
+def test_base_speed_cap_is_what_s0_can_give_along_n():
+    """Link 1 (S0 → S1) moves only by s0: along n a point p gets at most
+    omega |n · (axis × (p − origin))| [m/s], checked against the s0 column of the Jacobian
+    (finite-difference-checked elsewhere) at a random posture; 0 along the axis and on it."""
+    kin = ArmKinematics("right")
+    rng = np.random.default_rng(5)
+    q = NATURAL_POSTURE + rng.uniform(-0.3, 0.3, 7)
+    rot, origin = kin.link_pose(q, 0)
+    axis = rot[:, 2]
+    s1 = kin.joint_points(q)[1]
+    for frac in (0.2, 0.6, 1.0):
+        p = origin + frac * (s1 - origin)
+        col = kin.point_jacobian(q, 0, p)[:, 0]  # [m/rad] velocity of p per rad/s of s0
+        for _ in range(5):
+            n = rng.standard_normal(3)
+            n /= np.linalg.norm(n)
+            cap = kk.base_speed_cap(1.0, p, n, origin, axis, 0.7)
+            assert cap == pytest.approx(min(1.0, 0.7 * abs(n @ col)), abs=1e-12)
+        assert kk.base_speed_cap(1.0, p, axis, origin, axis, 0.7) == pytest.approx(0.0, abs=1e-12)
+    assert kk.base_speed_cap(1.0, origin + 0.1 * axis, np.array([1.0, 0, 0]), origin, axis, 0.7) == \
+        pytest.approx(0.0, abs=1e-12)

@@ -104,6 +104,44 @@ def test_D_restoration(source):
     assert _num(m["restore_time_s"]) <= 5.0
 
 
+TWO_BALLS = """
+name = "two_balls"
+description = "held EE; one ball comes to the elbow from the outside, one down onto the forearm, both near at once"
+duration_s = 10.0
+[master]
+input = "hold"
+[[obstacles]]
+name = "ball"
+shape = "sphere"
+size = [0.06]
+path = [[0.0, 0.32, -0.95, 0.69], [2.0, 0.32, -0.95, 0.69], [5.5, 0.32, -0.60, 0.69],
+        [7.0, 0.32, -0.60, 0.69], [9.0, 0.32, -1.10, 0.69]]
+[[obstacles]]
+name = "ball2"
+shape = "sphere"
+size = [0.05]
+path = [[0.0, 0.50, -0.20, 1.05], [2.0, 0.50, -0.20, 1.05], [5.5, 0.50, -0.20, 0.80],
+        [7.0, 0.50, -0.20, 0.80], [9.0, 0.50, -0.20, 1.10]]
+[controller]
+avoidance = true
+restoration = true
+[perception]
+source = "truth"
+"""
+
+
+def test_two_obstacles_at_two_links_are_both_avoided(tmp_path):
+    # with only the single closest pair the reported link hopped between the balls:
+    # 225 envelope violations, min distance 0.089 m, EE 36.5 mm (truth) before per-link points
+    path = tmp_path / "two_balls.toml"
+    path.write_text(TWO_BALLS)
+    m = run(str(path))
+    assert m["contacts"] == 0
+    assert m["envelope_violations"] == 0
+    assert m["min_distance_m"] >= D_C
+    assert m["ee_deviation_max_m"] <= 0.01
+
+
 def test_shoulder_obstacle_is_avoided():
     m = run("shoulder", "perception.source=truth")
     off = run("shoulder", "perception.source=truth", "controller.avoidance=false")

@@ -369,8 +369,9 @@ def arm_radii(arm: str = "right") -> np.ndarray:
 
 def _vec(x, n: int, what: str) -> np.ndarray:
     a = np.asarray(x, dtype=float)
-    # a sum is non-finite iff an element is: one scalar test instead of isfinite + all at 1 kHz
-    if a.shape != (n,) or not math.isfinite(a.sum()):
+    # a sum is non-finite iff an element is (short of ~1e308 overflow, garbage anyway): one
+    # scalar test at 1 kHz; Python's sum of a 3-list is ~6x cheaper than ndarray.sum()
+    if a.shape != (n,) or not math.isfinite(sum(a.tolist())):
         raise KinematicInputError(f"{what} must be {n} finite numbers, got {x!r}")
     return a
 

@@ -119,7 +119,7 @@ class CollisionFilter:
         tick is one lag and one min over (7, 3) and (7,) arrays (~3 µs)."""
         if sel is not self._link_sel or self._link_p_co is None:
             self._link_sel = sel
-            if sel is not None and len(getattr(sel, "link_d", ())) != 7:
+            if sel is not None and not sel.has_links:
                 self._link_p_co = None  # a sender without per-link data
                 return
             if self._link_p_co is None:

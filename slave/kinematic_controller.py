@@ -497,12 +497,11 @@ class KinematicController:
             return d_meas, 0.0, _ZERO3, 0.0, 0.0, 0.0, 0, _ZERO3, _ZERO3
         p_cr = np.asarray(collision.p_cr, dtype=float)
         p_co = np.asarray(collision.p_co, dtype=float)
-        link_d = getattr(collision, "link_d", None)
-        if link_d is not None and len(link_d) == N_JOINTS:
+        if collision.has_links:
             # per-link data (two obstacles near two links: the main pair names one):
             # every link with its own obstacle point within d_o remembers it now
             link_p_co = np.asarray(collision.link_p_co, dtype=float)
-            link_d = np.asarray(link_d, dtype=float)
+            link_d = np.asarray(collision.link_d, dtype=float)
             if (link_d.shape == (N_JOINTS,) and link_p_co.shape == (N_JOINTS, 3)
                     and math.isfinite(link_p_co.sum() + link_d.sum())):
                 near = link_d < p.d_o

@@ -248,19 +248,8 @@ class BaxterSim:
         = penetration; links_above = the paper's l, joints between the base and the arm
         point (1 = on S0's link … 7 = on the wrist/gripper/payload). Beyond
         DISTANCE_CUTOFF the distance is the cutoff, the points NaN and links_above 0."""
-        if self._obs_geoms.size == 0:
-            return None
-        self._sync()
-        m, d, ft = self._model, self._data, self._fromto
-        best, best_ft, best_g = DISTANCE_CUTOFF, np.full(6, np.nan), -1
-        for ga in self._arm_geoms:
-            for go in self._obs_geoms:
-                ft[:] = 0.0
-                dist = mujoco.mj_geomDistance(m, d, int(ga), int(go), DISTANCE_CUTOFF, ft)
-                if dist < best:
-                    best, best_ft, best_g = dist, ft.copy(), int(ga)
-        links = int(self._links_above[best_g]) if best_g >= 0 else 0
-        return best_ft[:3], best_ft[3:], float(best), links
+        res = self._closest(per_link=False)
+        return None if res is None else res[0]
 
     def closest_points_per_link(self) -> tuple[tuple, np.ndarray, np.ndarray, np.ndarray] | None:
         """(``closest_points()``, link_d (7,), link_p_arm (7, 3), link_p_obs (7, 3)) in
@@ -268,12 +257,18 @@ class BaxterSim:
         1..7 (index j-1, numbered like links_above) the signed distance from its geoms
         to the nearest obstacle, over all obstacles, and that pair of points; a link
         with nothing within DISTANCE_CUTOFF has the cutoff and NaN points."""
+        res = self._closest(per_link=True)
+        return None if res is None else (res[0], res[1], res[2][:, :3], res[2][:, 3:])
+
+    def _closest(self, per_link: bool):
+        """The pass over the geom pairs behind both: (closest pair, link_d, link fromto
+        (7, 6)); the per-link arrays only when asked (closest_points runs every tick)."""
         if self._obs_geoms.size == 0:
             return None
         self._sync()
         m, d, ft = self._model, self._data, self._fromto
-        link_d = np.full(7, DISTANCE_CUTOFF)
-        link_ft = np.full((7, 6), np.nan)
+        link_d = np.full(7, DISTANCE_CUTOFF) if per_link else None
+        link_ft = np.full((7, 6), np.nan) if per_link else None
         best, best_ft, best_g = DISTANCE_CUTOFF, np.full(6, np.nan), -1
         for ga in self._arm_geoms:
             j = int(self._links_above[ga]) - 1
@@ -282,10 +277,10 @@ class BaxterSim:
                 dist = mujoco.mj_geomDistance(m, d, int(ga), int(go), DISTANCE_CUTOFF, ft)
                 if dist < best:
                     best, best_ft, best_g = dist, ft.copy(), int(ga)
-                if 0 <= j < 7 and dist < link_d[j]:
+                if per_link and 0 <= j < 7 and dist < link_d[j]:
                     link_d[j], link_ft[j] = dist, ft
         links = int(self._links_above[best_g]) if best_g >= 0 else 0
-        return (best_ft[:3], best_ft[3:], float(best), links), link_d, link_ft[:, :3], link_ft[:, 3:]
+        return (best_ft[:3], best_ft[3:], float(best), links), link_d, link_ft
 
     def min_distance(self) -> float:
         """True arm–obstacle distance [m] (signed), math.inf without obstacles."""

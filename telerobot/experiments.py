@@ -71,6 +71,7 @@ class Experiment:
 TRANSFORM_MEASURES = (
     Measure("overshoot_rad", "overshoot (swing of e_i past zero) [rad]", LOWER),
     Measure("settling_time_s", "settling time (5 %) [s]", LOWER),
+    Measure("tracking_error_max_rad", "max |e_i| while tracking, after the start transient [rad]", LOWER),
     Measure("envelope_violations", "envelope violations |e_i| ≥ ρ [samples]", LOWER, "0"),
     Measure("envelope_ratio_max", "max |e_i|/ρ", LOWER, "< 1"))
 AVOIDANCE_MEASURES = (
@@ -109,7 +110,8 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "that loop is underdamped and may swing past zero, within δρ (Lemma 2). The overshoot of "
         "the paper's baseline on the real Baxter needs what this plant does not have (an "
         "unmodelled load, less damping, actuator dynamics); B-payload is the comparison where the "
-        "plain loop meets an unmodelled load."),
+        "plain loop meets an unmodelled load. Along the line itself (after the start transient) "
+        "the transformation's higher loop gain gives the smaller tracking error."),
     Experiment(
         "B-payload", "B", "Tracking with an unknown 1.3 kg payload and no neural learning",
         "tracking", "controller.error_transform", "error transformation", "transform",

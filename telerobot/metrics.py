@@ -154,6 +154,9 @@ def compute(rec: Recording, wall_s: float | None = None) -> dict[str, Any]:
         window = float((cfg.get("metrics") or {}).get("transient_window_s", 0.0))
         sel = t <= t[0] + window if window > 0 else slice(None)
         m["overshoot_rad"], m["settling_time_s"] = transient(t[sel], e[sel])
+        after = t > t[0] + window
+        if window > 0 and after.any():  # the tracking phase that follows (B: along the line)
+            m["tracking_error_max_rad"] = float(np.abs(e[after]).max())
         master = cfg.get("master") or {}
         if master.get("input") == "waypoints" and master.get("points"):
             passes = waypoint_passes(t, st["x_d"], st["x_e"], master["points"],

@@ -141,12 +141,12 @@ def test_rows_for_a_failed_run_shows_failed_and_na():
 
 def test_markdown_table_escapes_pipes_and_marks_targets():
     rows = ex.rows_for(_exp("B"), _run({"overshoot_rad": 0.03, "settling_time_s": 0.9, "envelope_violations": 0,
-                                        "envelope_ratio_max": 0.3}),
+                                        "envelope_ratio_max": 0.3, "tracking_error_max_rad": 0.001}),
                        _run({"overshoot_rad": 0.09, "settling_time_s": "inf", "envelope_violations": 40,
-                             "envelope_ratio_max": 1.7}))
+                             "envelope_ratio_max": 1.7, "tracking_error_max_rad": 0.004}))
     table = ex.markdown_table(rows)
     lines = table.splitlines()
-    assert len(lines) == 2 + 4
+    assert len(lines) == 2 + len(_exp("B").measures)
     n_cols = lines[0].count(" | ") + 1
     for line in lines[2:]:  # a '|' inside a measure name must not add a column
         assert line.replace("\\|", "").count("|") == n_cols + 1, line
@@ -212,7 +212,7 @@ def test_quick_suite_B_D(tmp_path, capsys):
     md = (out / "results.md").read_text()
     assert "Quick mode" in md
     table = [line for line in md.splitlines() if line.startswith(("| B |", "| B-payload |", "| D |"))]
-    assert len(table) == 4 + 4 + 4
+    assert len(table) == 2 * len(ex.TRANSFORM_MEASURES) + len(_exp("D").measures)
     assert "![B with: envelope.png](B-transform-on/envelope.png)" in md
     assert "**Paper:**" in md and "**Measured:**" in md
 
@@ -229,6 +229,7 @@ def test_quick_suite_B_D(tmp_path, capsys):
     assert rows[("B", "envelope_violations")]["with_value"] == 0
     assert rows[("B", "overshoot_rad")]["with_value"] == on["overshoot_rad"]
     assert rows[("B", "overshoot_rad")]["without_value"] == runs["B-transform-off"]["metrics"]["overshoot_rad"]
+    assert rows[("B", "tracking_error_max_rad")]["with_value"] == on["tracking_error_max_rad"]  # quick B tracks too
     d_on, d_off = runs["D-restoration-on"], runs["D-restoration-off"]
     assert rows[("D", "restore_time_s")]["with_value"] == d_on["metrics"].get("restore_time_s")
     assert rows[("D", "posture_deviation_final_rad")]["with_value"] == \

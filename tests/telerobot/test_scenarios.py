@@ -68,6 +68,8 @@ def test_B_transformation_bounds_the_transient():
     # transient faster; it swings slightly past zero where the overdamped baseline does not
     assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
     assert on["overshoot_rad"] < 0.5 * 0.15  # far inside delta * rho0 (Lemma 2)
+    # and along the line the transformed loop lags less (0.3 vs 0.9 mrad when measured)
+    assert on["tracking_error_max_rad"] < 0.7 * off["tracking_error_max_rad"]
 
 
 def test_B_without_networks_the_transformation_is_the_guarantee():

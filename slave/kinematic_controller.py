@@ -122,6 +122,13 @@ Choices (the paper leaves them open):
   (obstacle or EE task moving p_cr and p_co together at ≥ ``approach_speed_ref``) or
   d ≤ ``d_s`` (fading over ``d_s_band`` above), and fades out (``approach_release_s``) when neither holds. A departure
   from the paper; ``approach_gate = false`` gives the paper's (8) as written.
+* Onset ramp of (8) (``onset_s``, 0.2 s): the gate β is scaled by a first-order rise
+  from 0 to 1 while an obstacle is within d_o (falling back as fast while none is). An
+  obstacle first seen well inside d_o, there from the start or entering the camera's
+  view beside the arm, stepped θ̇_d to its velocity cap in one tick; with M̂ still ~0 the
+  dynamic level's lag through the s0/e0 inertia coupling was 17 mm of EE deviation (a
+  sphere starting 0.13 m below the shoulder; 8.8 mm with the ramp). One approaching from
+  beyond d_o meets the ramp where γ(d) is still small. ``onset_s = 0`` turns it off.
 """
 from __future__ import annotations
 
@@ -197,6 +204,7 @@ class KinematicParams:
     approach_speed_ref: float = 0.02  # [m/s] closing speed at which the gate is fully open
     approach_rise_s: float = 0.05  # [s] time constant of the closing gate opening (smooths 30 Hz samples)
     approach_release_s: float = 0.3  # [s] time constant of the gate closing again
+    onset_s: float = 0.2  # [s] time constant of the ramp-in of (8) once an obstacle is within d_o (0: none)
     obstacle_velocity_tau_s: float = 0.1  # [s] low-pass of the obstacle-point velocity estimate
     obstacle_speed_max: float = 1.0  # [m/s] clip of one p_co difference quotient (closest-point jumps)
     multi_link: bool = True  # rows for the other links near the obstacle too (False: the closest point only)
@@ -228,6 +236,7 @@ class KinematicParams:
         require(self.approach_speed_ref > 0, f"{p}.approach_speed_ref must be > 0 [m/s]")
         require(self.approach_rise_s > 0 and self.approach_release_s > 0,
                 f"{p}.approach_rise_s and approach_release_s must be > 0 [s]")
+        require(self.onset_s >= 0, f"{p}.onset_s must be >= 0 [s], got {self.onset_s}")
         require(self.obstacle_velocity_tau_s > 0, f"{p}.obstacle_velocity_tau_s must be > 0 [s]")
         require(self.obstacle_speed_max > 0, f"{p}.obstacle_speed_max must be > 0 [m/s]")
         require(self.link_memory_s > 0, f"{p}.link_memory_s must be > 0 [s]")
@@ -434,6 +443,7 @@ class KinematicController:
         self._v_co.reset()
         self.beta = 0.0  # approach gate of (8), slave.approach
         self._beta_close = 0.0  # its filtered closing-speed part
+        self._onset = 0.0  # [-] onset ramp of (8) (onset_s), 0..1
         self.x_d = self._x_hold.copy()
         self.x_e = self._x_hold.copy()
         self.e_x = np.zeros(3)
@@ -531,6 +541,23 @@ class KinematicController:
         b_near = near_gate(d, p.d_s, p.d_s_band) if p.approach_gate else 1.0
         return d_meas, alpha, n, speed, b_near, float(n @ v_co), int(collision.links_above), p_cr, p_co
 
+    def _onset_factor(self, dt: float, in_range: bool) -> float:
+        """The ramp-in of (8): a first-order rise towards 1 with time constant ``onset_s``
+        while an obstacle is within d_o, and a fall as fast towards 0 while none is (a
+        dropped perception frame costs a frame's worth, not a new ramp). Why: an obstacle
+        that comes into view already well inside d_o (there from the start, or entering
+        the camera's view next to the arm) would step θ̇_d to γ(d) v_max in one tick, and
+        the dynamic level cannot follow a step: its lag is EE error (17 mm in a sweep case
+        whose sphere started 0.13 m from the upper arm; s0's velocity hit its cap in the
+        first tick). An obstacle approaching from beyond d_o meets the ramp where γ(d) is
+        still small."""
+        tau = self.params.onset_s
+        if tau <= 0.0:
+            return 1.0
+        target = 1.0 if in_range else 0.0
+        self._onset += (1.0 - math.exp(-dt / tau)) * (target - self._onset)
+        return self._onset
+
     def link_weights(self) -> np.ndarray:
         """(7,) weight of each link's remembered obstacle point: 1 just after the link was
         the closest one, falling linearly to 0 over ``link_memory_s``."""
@@ -546,7 +573,7 @@ class KinematicController:
             self._x_hold = x_d.copy()
         d, alpha, n, speed, b_near, v_obs_n, l, p_cr, p_co = self._obstacle(float(dt), collision)
         restore = self.restoration and alpha < 1.0 and self.params.k_r > 0
-        ob = (n, speed, b_near, v_obs_n, l, p_cr, p_co, d)
+        ob = (n, speed, b_near, self._onset_factor(float(dt), speed > 0.0), v_obs_n, l, p_cr, p_co, d)
         if self.fast:
             q_new, dq = self._step_fast(dt, x_d, xdot_d, alpha, ob, restore)
         else:
@@ -557,13 +584,13 @@ class KinematicController:
 
     def _step_fast(self, dt, x_d, xdot_d, alpha, ob, restore):
         sd, sr, lim, par = self._snap_d, self._snap_r, self.limits, self._parallel
-        n, speed, b_near, v_obs_n, l, p_cr, p_co, d = ob
+        n, speed, b_near, onset, v_obs_n, l, p_cr, p_co, d = ob
         # one compiled signature: numba types read-only arrays separately
         x_d, xdot_d, n, p_cr, p_co = (a if a.flags.writeable else a.copy() for a in (x_d, xdot_d, n, p_cr, p_co))
         (q_new, dq, qr_new, e_x, xdot_e, self.xdot_o, self._beta_close, self.beta, self.z_o, self.z_r,
          self.manipulability, self.damping) = tick_fk(
             *self._fk_args, self._q, par.q, float(dt), x_d, xdot_d, n, float(speed),
-            float(b_near), float(v_obs_n), float(self._beta_close), l, p_cr, alpha, restore,
+            float(b_near), onset, float(v_obs_n), float(self._beta_close), l, p_cr, alpha, restore,
             self._ridx_arr, self._prm, lim.lower, lim.upper, lim.vmax, self._radii, float(d), p_co,
             self._mem, self._mem_age, self.params.link_memory_s, self.params.multi_link)
         par.points, par.x_e, par.q = sr.P[:-1].copy(), sr.P[-1].copy(), qr_new
@@ -573,7 +600,7 @@ class KinematicController:
     def _step_reference(self, dt, x_d, xdot_d, alpha, ob, restore):
         """The readable numpy version of the same tick, through ArmKinematics and slave.pinv."""
         p, kin, q, lim = self.params, self._kin, self._q, self.limits
-        n, speed, b_near, v_obs_n, l, p_cr, p_co, d = ob
+        n, speed, b_near, onset, v_obs_n, l, p_cr, p_co, d = ob
         pts = kin.joint_points(q)
         jac = kin.ee_jacobian(q)
         x_e = pts[EE_INDEX]
@@ -597,7 +624,7 @@ class KinematicController:
             b_close = min(max(c / p.approach_speed_ref, 0.0), 1.0)
         tau = p.approach_rise_s if b_close > self._beta_close else p.approach_release_s
         beta_f = self._beta_close + (1.0 - math.exp(-dt / tau)) * (b_close - self._beta_close)
-        beta = max(b_near, beta_f)
+        beta = max(b_near, beta_f) * onset
         extra = []
         if j_o is not None:
             xdot_o = (beta * speed) * n

@@ -444,13 +444,14 @@ def _clamped(je, xdot, push, vmax, lb, ub, w0, lam_max, vj_o, vv_o, a_o, vj_r, v
 
 
 @njit(cache=True)
-def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs_n, beta_prev, l, p_cr,
+def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, onset, v_obs_n, beta_prev, l, p_cr,
          alpha, restore, ridx, prm, lo, hi, vmax, Ad, radii, d, p_co, mem, mem_w, multi):
     """One tick of the kinematic level and of the parallel system (see the controller).
 
     Pd, Pr: rows = restoration points (joint point indices ``ridx``) then the EE, of θ_d
     and θ_r. ndir: unit avoiding direction n, speed: |ẋ_o| of the paper's (8) [m/s],
-    beta_near: the distance part of the approach gate, v_obs_n: n · obstacle-point
+    beta_near: the distance part of the approach gate, onset: the onset ramp in [0, 1]
+    that scales the whole gate (controller ``onset_s``), v_obs_n: n · obstacle-point
     velocity [m/s], beta_prev: the filtered closing part of the gate of the last tick.
     Ad: all joint points and the EE of θ_d, radii: arm capsule radii, d, p_co: the
     reported distance and obstacle point, mem, mem_w: remembered obstacle points per
@@ -489,7 +490,7 @@ def tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs
         b_close = min(max((v_obs_n + c_arm) / v_ref, 0.0), 1.0)
     tau = rise if b_close > beta_prev else release
     beta_f = beta_prev + (1.0 - math.exp(-dt / tau)) * (b_close - beta_prev)
-    beta = max(beta_near, beta_f)
+    beta = max(beta_near, beta_f) * onset
     if l >= 1 and speed > 0.0:
         xdot_o = (beta * speed) * ndir
         vj_o = _rowvec(xdot_o, jo)
@@ -541,7 +542,7 @@ def _snapshot(rot_p, pos_p, ee_local, q, A, R_last, J6, P, ridx):
 
 @njit(cache=True)
 def tick_fk(rot_p, pos_p, ee_local, Ad, Rd, J6d, Pd, Ar, Rr, J6r, Pr, q, qr, dt, x_d, xdot_d, ndir, speed,
-            beta_near, v_obs_n, beta_prev, l, p_cr, alpha, restore, ridx, prm, lo, hi, vmax, radii, d, p_co,
+            beta_near, onset, v_obs_n, beta_prev, l, p_cr, alpha, restore, ridx, prm, lo, hi, vmax, radii, d, p_co,
             mem, mem_age, memory_s, multi):
     """``FKSnapshot.update`` of θ_d and θ_r, the link weights of ``mem`` (1 − age /
     memory_s, floored at 0) and ``tick``, in one call: each compiled call from Python
@@ -552,5 +553,5 @@ def tick_fk(rot_p, pos_p, ee_local, Ad, Rd, J6d, Pd, Ar, Rr, J6r, Pr, q, qr, dt,
     mem_w = np.empty(N_JOINTS)
     for j in range(N_JOINTS):
         mem_w[j] = max(0.0, 1.0 - mem_age[j] / memory_s)
-    return tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, v_obs_n, beta_prev, l, p_cr,
+    return tick(q, qr, dt, x_d, xdot_d, J6d, Pd, J6r, Pr, ndir, speed, beta_near, onset, v_obs_n, beta_prev, l, p_cr,
                 alpha, restore, ridx, prm, lo, hi, vmax, Ad, radii, d, p_co, mem, mem_w, multi)

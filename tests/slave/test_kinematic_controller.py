@@ -114,7 +114,8 @@ def test_rank2_collision_point_still_avoids_through_10(kin):
     n /= np.linalg.norm(n)
     d = 0.12  # < d_r: alpha = 1, full avoidance; < d_o - so |xdot_o| = gamma v_max
     col = ArmCollision(p_cr=p_cr, p_co=p_cr - d * n, d=d, links_above=2, obstacle=True)
-    params = KinematicParams(v_max=0.05)  # slow enough that no joint-velocity scaling interferes
+    # slow enough that no joint-velocity scaling interferes; (8) at once, no onset ramp
+    params = KinematicParams(v_max=0.05, onset_s=0.0)
     xdot_o = params.v_max * (params.d_o - d) / (params.d_o - params.d_c) * n
 
     j_o = kin.point_jacobian(q, 1, p_cr)
@@ -258,7 +259,7 @@ def test_joint_limits_never_violated_random_targets(kin):
     rng = np.random.default_rng(7)
     q0 = NATURAL_POSTURE.copy()
     q0[3] = 0.05  # e1 lower limit -0.05
-    ctl = KinematicController(KinematicParams(), kin, q0)
+    ctl = KinematicController(KinematicParams(onset_s=0.0), kin, q0)  # obstacles hit at once: harder
     lo, hi = JOINT_LOWER + 0.02 - 1e-12, JOINT_UPPER - 0.02 + 1e-12
     vcap = 0.9 * VELOCITY_LIMITS + 1e-9
     target, c = ctl.x_e.copy(), None
@@ -449,11 +450,11 @@ def test_hand_point_is_asked_at_most_omega_times_its_lever(kin, fast):
     """A point on link 7 can only move by the hand turning about the held EE: its (8)
     speed is capped at hand_omega_max × its distance from the EE (0.3 m/s × γ otherwise)."""
     for lever in (0.03, 0.08):
-        ctl = make(kin, fast=fast)
+        ctl = make(kin, fast=fast, params={"onset_s": 0.0})  # the first tick's (8), no ramp
         ctl.step(DT, ctl.x_e, np.zeros(3), _hand_collision(ctl, lever, d=0.09))
         sp = float(np.linalg.norm(ctl.xdot_o))
         assert sp == pytest.approx(KinematicParams().hand_omega_max * lever, rel=1e-6)
-        free = make(kin, fast=fast, params={"hand_omega_max": 100.0})
+        free = make(kin, fast=fast, params={"hand_omega_max": 100.0, "onset_s": 0.0})
         free.step(DT, free.x_e, np.zeros(3), _hand_collision(free, lever, d=0.09))
         assert float(np.linalg.norm(free.xdot_o)) == pytest.approx(KinematicParams().v_max)  # d < d_c: v_max
 
@@ -478,6 +479,36 @@ def test_w2_is_restored_in_joint_space(kin):
     assert log[-1, 0] < 0.01  # k_r = 2/s: 0.3 rad -> < 0.01 rad within 3 s
     assert log[:, 1].max() < 1e-4  # EE held throughout
     assert np.abs(_w2_run(kin, fast=False) - log).max() < 1e-9  # the reference path agrees
+
+
+# --- onset ramp of (8) ------------------------------------------------------------------
+@pytest.mark.parametrize("fast", [True, False])
+def test_obstacle_first_seen_inside_d_o_ramps_in(kin, fast):
+    """A static obstacle reported 0.12 m from the elbow link from the first tick (inside
+    d_s: the gate is fully open): |ẋ_o| rises as γ(d) v_max (1 − e^(−t/onset_s)) instead
+    of stepping; a dropped 33 ms frame costs that frame's worth of ramp, not a restart;
+    onset_s = 0 gives the paper's (8) on the first tick."""
+    p = KinematicParams()
+    d = 0.12
+    full = p.v_max * (p.d_o - d) / (p.d_o - p.d_c)  # [m/s] (8), linear γ
+    pts = kin.joint_points(NATURAL_POSTURE)
+    p_cr = 0.5 * (pts[2] + pts[3])  # mid upper arm (link 3)
+    col = ArmCollision(p_cr=p_cr, p_co=p_cr + np.array([0.0, d, 0.0]), d=d, links_above=3, obstacle=True)
+    ctl = make(kin, fast=fast)
+    speeds = []
+    for _ in range(100):
+        ctl.step(DT, None, None, col)
+        speeds.append(float(np.linalg.norm(ctl.xdot_o)))
+    k = np.arange(1, 101)
+    assert np.allclose(speeds, full * (1.0 - np.exp(-k * DT / p.onset_s)), rtol=1e-9, atol=0.0)
+    before = speeds[-1]
+    for _ in range(33):  # one perception frame lost
+        ctl.step(DT, None, None, None)
+    ctl.step(DT, None, None, col)
+    assert float(np.linalg.norm(ctl.xdot_o)) > 0.8 * before
+    at_once = make(kin, fast=fast, params={"onset_s": 0.0})
+    at_once.step(DT, None, None, col)
+    assert float(np.linalg.norm(at_once.xdot_o)) == pytest.approx(full, rel=1e-12)
 
 
 # --- per-link collision data (two obstacles at two links) -----------------------------
@@ -512,7 +543,7 @@ def _per_link_truth(pts, R, spheres):
 
 def _two_sphere_run(kin, per_link, fast, far_links=False, ticks=1500):
     R, spheres = _two_spheres(kin)
-    ctl = make(kin, fast=fast)
+    ctl = make(kin, fast=fast, params={"onset_s": 0.0})  # both spheres there from tick 0: no ramp
     x0 = ctl.x_e.copy()
     ee = 0.0
     for _ in range(ticks):

@@ -1,9 +1,12 @@
-"""The fixed 22-case robustness sweep (D: restoration, S: shoulder, C: collision_avoidance).
+"""The fixed 23-case robustness sweep (D: restoration, S: shoulder, C: collision_avoidance).
 
 Each case: (name, scenario, overrides). Stop points d_c = 0.10 m from the arm segment's
 capsule surface of the natural posture along one direction; far points 0.36 m.
 D2 and D4 return to a spot still within d_o of another link, so their restore_time_s is
-not measurable (a sweep artifact); D2c/D4c go 0.1 m further.
+not measurable (a sweep artifact); D2c/D4c go 0.1 m further. D9 starts (and ends) 0.13 m
+from link 1 (S0-S1), inside d_o: the case for an obstacle first seen there (onset ramp).
+D9c starts 0.1 m lower, still 0.156 m from link 1 (so neither restores), and rises past
+the shoulder: links 2-4 join the avoidance rows one by one as it comes (see sweep notes).
 """
 import json
 from pathlib import Path
@@ -59,6 +62,7 @@ D = {
     "D12-E1-sphere06-below-outside(-y-z)-0.2": approach("sphere", [0.06], E1, [0, -1, -1], 0.2, 0.06),
     "D2c-E1-box-front(+x)-0.25-far+0.1": approach("box", [0.04, 0.06, 0.03], E1, [1, 0, 0], 0.25, 0.04, 0.1),
     "D4c-fore-capsule03x10-side(-y)-0.2-far+0.1": approach("capsule", [0.03, 0.10], FORE, [0, -1, 0], 0.2, 0.03, 0.1),
+    "D9c-E1-sphere06-below-0.2-far+0.1": approach("sphere", [0.06], E1, [0, 0, -1], 0.2, 0.06, 0.1),
 }
 S = {"S1-upper-box-above-0.2": approach("box", [0.04, 0.04, 0.04], UP25, [0, 0, 1], 0.2, 0.04)}
 C = {
@@ -72,8 +76,6 @@ C = {
 CASES = [(k, "restoration", v) for k, v in D.items()] + [(k, "shoulder", v) for k, v in S.items()] + \
         [(k, "collision_avoidance", v) for k, v in C.items()] + \
         [("C6-sphere05-moving-0.1", str(HERE / "c6_moving.toml"), ["duration_s=12.0"])]
-# cases whose restore_time_s cannot be measured by construction
-NO_RESTORE = {"D2-E1-box-front(+x)-0.25", "D4-fore-capsule03x10-side(-y)-0.2"}
 
 if __name__ == "__main__":
     print(json.dumps([{"case": k, "scenario": s, "overrides": o} for k, s, o in CASES], indent=1))

@@ -10,7 +10,7 @@ working tree changes.
 
 Criteria (the issue's "Must show"): contacts == 0 everywhere; true min distance >= d_c
 (truth) or d_c - 0.02 m (kinect); restoration: ee_deviation_max_m <= 0.01 and
-restore_time_s <= 5 (a case listed in fixed_cases.NO_RESTORE is not asked for it);
+restore_time_s <= 5 (a case listed in NO_RESTORE below is not asked for it);
 collision_avoidance: waypoints reached within 1 cm; shoulder: contacts only (its EE
 deviation and distance are printed as notes). envelope_violations > 0 is noted, not a fail.
 """
@@ -26,7 +26,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent.parent
 D_C = 0.10
-NO_RESTORE = {"D2-E1-box-front(+x)-0.25", "D4-fore-capsule03x10-side(-y)-0.2"}
+# cases whose obstacle starts or ends still within d_o of some link, so the posture is
+# never asked to restore (restore_time_s is None by construction); D2c/D4c go further
+NO_RESTORE = {"D2-E1-box-front(+x)-0.25", "D4-fore-capsule03x10-side(-y)-0.2", "D9-E1-sphere06-below-0.2",
+              "D9c-E1-sphere06-below-0.2-far+0.1"}
 
 
 def verdict(r: dict) -> tuple[bool, list[str], list[str]]:

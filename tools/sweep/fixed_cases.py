@@ -6,7 +6,8 @@ D2 and D4 return to a spot still within d_o of another link, so their restore_ti
 not measurable (a sweep artifact); D2c/D4c go 0.1 m further. D9 starts (and ends) 0.13 m
 from link 1 (S0-S1), inside d_o: the case for an obstacle first seen there (onset ramp).
 D9c starts 0.1 m lower, still 0.156 m from link 1 (so neither restores), and rises past
-the shoulder: links 2-4 join the avoidance rows one by one as it comes (see sweep notes).
+the shoulder: the other links' rows join one by one as it comes, and the avoiding motion
+flips when one joins (open: 20 mm of EE deviation).
 """
 import json
 from pathlib import Path

@@ -542,15 +542,10 @@ class KinematicController:
         return d_meas, alpha, n, speed, b_near, float(n @ v_co), int(collision.links_above), p_cr, p_co
 
     def _onset_factor(self, dt: float, in_range: bool) -> float:
-        """The ramp-in of (8): a first-order rise towards 1 with time constant ``onset_s``
-        while an obstacle is within d_o, and a fall as fast towards 0 while none is (a
-        dropped perception frame costs a frame's worth, not a new ramp). Why: an obstacle
-        that comes into view already well inside d_o (there from the start, or entering
-        the camera's view next to the arm) would step θ̇_d to γ(d) v_max in one tick, and
-        the dynamic level cannot follow a step: its lag is EE error (17 mm in a sweep case
-        whose sphere started 0.13 m from the upper arm; s0's velocity hit its cap in the
-        first tick). An obstacle approaching from beyond d_o meets the ramp where γ(d) is
-        still small."""
+        """The ramp-in of (8) (module docstring, "Onset ramp"): a first-order rise towards
+        1 with time constant ``onset_s`` while an obstacle is within d_o, and a fall as fast
+        towards 0 while none is, so a dropped perception frame costs a frame's worth, not a
+        new ramp."""
         tau = self.params.onset_s
         if tau <= 0.0:
             return 1.0

@@ -84,7 +84,12 @@ class DynamicParams:
     """Gains and switches of the dynamic level; scalars or one value per joint."""
 
     k1: float | tuple = 5.0  # [1/s] position loop (30); the loop gain is ~2 k1 at delta=1
-    k2: float | tuple = (30.0, 30.0, 20.0, 20.0, 6.0, 6.0, 4.0)  # [N m s/rad] velocity loop (36)
+    # [N m s/rad] velocity loop (36). With M^ = 0 each joint is ë = -(k2/M_ii)(ė + K_p e),
+    # K_p ~ 2 k1 + p for the transformed loop (30), k1 for the baseline; these k2 damp the
+    # transformed loop (zeta = ½√(k2/(M_ii K_p)) >= 0.91 at B's start posture), so the
+    # velocity loop, not the envelope, sets the transient. Half of them left it at zeta 0.65
+    # on S0 and the S0/E0 inertia coupling swung e past zero by 15 % of e(0).
+    k2: float | tuple = (60.0, 60.0, 40.0, 40.0, 12.0, 12.0, 8.0)
     k_eta: float | tuple = 0.1  # [N m rad] barrier weight; the paper's (36) is 1 (see module doc)
     # Gamma_b = Q_b^-1 of (46), scalar per block. Units: [N m/rad] over the squared unit
     # of the block's multiplier (v_dot_d [rad/s^2] for M, v_d [rad/s] for C, none for G, f).

@@ -101,17 +101,16 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "settling time 'much longer'; with it the joint error 'never exceeds the performance requirement' "
         "ρ(t) (δ = 1, ρ0 = 0.15, ρ∞ = 0.02, p = 1.5) during the transient (Fig. 16 b, d).",
         quick_s=4.0, figures=("envelope.png",),
-        note="The weights start at zero (M̂ = 0), so without the transformation each joint is a PD "
-        "loop ë + (k2/M)ė + (k1 k2/M)e = −θ̈_d with damping ratio ζ_i = ½√(k2_i/(M_ii k1)): "
-        "0.98–2.2 at B's start posture with the default gains (M_ii from Pinocchio; a test keeps "
-        "this true), i.e. critically damped or overdamped, so its error cannot swing past zero "
-        "(at ζ = 0.98 by 10⁻⁶ of e(0)). The transformation adds a faster position loop (≈ 2k1 + p) "
-        "and the barrier term k_η Ṗη/ρ of (36), a stiffness ≈ 4k_η/ρ² that grows as ρ shrinks; "
-        "that loop is underdamped and may swing past zero, within δρ (Lemma 2). The overshoot of "
-        "the paper's baseline on the real Baxter needs what this plant does not have (an "
-        "unmodelled load, less damping, actuator dynamics); B-payload is the comparison where the "
-        "plain loop meets an unmodelled load. Along the line itself (after the start transient) "
-        "the transformation's higher loop gain gives the smaller tracking error."),
+        note="The weights start at zero (M̂ = 0), so each joint starts as the loop "
+        "ë = −(k2/M)(ė + K_p e) − θ̈_d, with K_p = k1 without the transformation and ≈ 2k1 + p "
+        "with it (the linearised (30)). The default k2 make the transformed loop about critically "
+        "damped at B's start posture, ζ_i = ½√(k2_i/(M_ii K_p)) ≥ 0.91 (M_ii from Pinocchio; a "
+        "test keeps this true), and so the baseline overdamped (ζ_i ≥ 1.38): neither error swings "
+        "past zero here, and the overshoot row is a tie at 0. The paper's baseline overshoot on "
+        "the real Baxter comes from what this plant lacks (an unmodelled load, friction, "
+        "series-elastic actuators); B-payload is the comparison where the plain loop meets an "
+        "unmodelled load, and there its overshoot is the larger. The transformation's faster "
+        "position loop gives the shorter settling and, along the line, the smaller tracking error."),
     Experiment(
         "B-payload", "B", "Tracking with an unknown 1.3 kg payload and no neural learning",
         "tracking", "controller.error_transform", "error transformation", "transform",

@@ -73,9 +73,10 @@ def _exp(eid: str) -> ex.Experiment:
     return next(e for e in ex.EXPERIMENTS if e.id == eid)
 
 
-def test_B_note_holds_the_baseline_is_not_underdamped_at_the_start():
-    """The B note's claim: with M̂ = 0 the baseline PD loop has ζ_i = ½√(k2_i/(M_ii k1))
-    ≥ 0.98 at the tracking scenario's start posture with the default gains."""
+def test_B_note_holds_the_loops_are_damped_at_the_start():
+    """The B note's claim: with M̂ = 0 each joint's loop has ζ_i = ½√(k2_i/(M_ii K_p)) at
+    the tracking scenario's start posture, K_p = k1 (baseline) or 2k1 + p (transformed);
+    the default gains give ζ_i ≥ 0.91 transformed and ≥ 1.38 baseline."""
     import numpy as np
     import pinocchio as pin
     from common import scenario
@@ -92,8 +93,10 @@ def test_B_note_holds_the_baseline_is_not_underdamped_at_the_start():
     m = pin.crba(model, model.createData(), q)
     m_ii = np.array([m[model.joints[i].idx_v, model.joints[i].idx_v] for i in ids])
     p = DynamicParams()
-    zeta = 0.5 * np.sqrt(np.asarray(p.k2, dtype=float) / (m_ii * float(p.k1)))
-    assert zeta.min() >= 0.98 - 5e-3 and zeta.max() <= 2.2 + 5e-2, zeta
+    k2 = np.asarray(p.k2, dtype=float)
+    zeta_base = 0.5 * np.sqrt(k2 / (m_ii * float(p.k1)))
+    zeta_tr = 0.5 * np.sqrt(k2 / (m_ii * (2.0 * float(p.k1) + p.p)))
+    assert zeta_tr.min() >= 0.91 - 5e-3 and zeta_base.min() >= 1.38 - 5e-3, (zeta_tr, zeta_base)
 
 
 def test_rows_for_A_ratio_and_falls():

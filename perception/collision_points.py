@@ -58,6 +58,9 @@ class CollisionConfig:
     noise_band: float = 2.0  # of the k nearest, only those within this x the point noise
     # sigma of the nearest are averaged (0: all k); farther ones are other geometry
     max_distance: float = 10.0  # [m] d reported when no obstacle is seen
+    # the direction p_cr -> p_co is taken to the centroid of the measured points within
+    # this of the nearest one's distance to the same segment (0: the nearest point alone)
+    patch_band: float = 0.02  # [m]
 
     def __post_init__(self) -> None:
         if self.k_nearest < 1:
@@ -308,6 +311,7 @@ class CollisionPointFinder:
                 d = float(max(0.0, dist[i]))
             else:
                 d = self._measured_distance(dist, exact, point_sigma)
+                t, q = self._patch(P, dist, seg, exact, i, J[s], J[s + 1], t, q)
         p_cr, p_co = _pair(J, R, s, t, q, d)
         ld, lcr, lco = self._per_link(J, R, kd, ki, P if m else None, exact, point_sigma, lbd, lbt, lbq)
         ld[s], lcr[s], lco[s] = d, p_cr, p_co  # the reported link: the main pair itself
@@ -347,6 +351,32 @@ class CollisionPointFinder:
             lcr[k], lco[k] = _pair(J, R, k, t, q, d)
             ld[k] = d
         return ld, lcr, lco
+
+    def _patch(self, P, dist, seg, exact, i, a, b, t, q):
+        """(t, q): the centroid q of the measured points of segment seg[i] within
+        ``patch_band`` of the nearest one's distance, and its segment parameter t.
+
+        The nearest noisy point of a face turned along the link wanders over that face
+        from frame to frame (8 cm on a box beside the upper arm), and the direction of
+        (8) with it; the centroid of the near patch stays put and points along the face
+        normal. Kept as the nearest point (t, q as given) when the patch's centroid is
+        less than half as far from the axis as the nearest point (patches on two sides
+        of the link, whose mean is no direction)."""
+        band = self.config.patch_band
+        if band <= 0.0:
+            return t, q
+        sel = (seg == seg[i]) & (dist <= dist[i] + band)
+        if exact is not None:
+            sel &= ~exact
+        if np.count_nonzero(sel) < 2:
+            return t, q
+        c = P[sel].mean(axis=0)
+        ab = b - a
+        den = float(ab @ ab)
+        tc = min(max(float((c - a) @ ab) / den, 0.0), 1.0) if den > 1e-18 else 0.0
+        if np.linalg.norm(c - (a + tc * ab)) < 0.5 * np.linalg.norm(q - (a + t * ab)):
+            return t, q
+        return tc, c
 
     def _measured_distance(self, dist, exact, point_sigma) -> float:
         """d from the measured points' surface distances ``dist``: the mean of the k

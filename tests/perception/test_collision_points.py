@@ -51,6 +51,38 @@ def test_noise_band_averages_noise_not_an_edge_stepping_away():
     assert est.d == pytest.approx(0.10425, abs=1e-9)
 
 
+def test_direction_of_a_noisy_face_along_the_link_is_its_normal():
+    """A flat face 0.1 m from the forearm capsule, parallel to the link, seen as 400
+    points with 5 mm depth noise (seeded, 40 frames): the direction p_cr -> p_co is the
+    face normal to within 5 degrees in every frame when taken to the near patch
+    (patch_band 2 cm); to the nearest point alone it wanders over the face, > 10
+    degrees in some frame. d is the same either way (1e-12 m)."""
+    from perception.collision_points import CollisionConfig
+
+    J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
+    a, b = J[4], J[5]
+    u = (b - a) / np.linalg.norm(b - a)
+    n = np.cross(u, [0.0, 0.0, 1.0])
+    n /= np.linalg.norm(n)
+    w = np.cross(n, u)
+    mid = 0.5 * (a + b)
+    rng = np.random.default_rng(7)
+    patch, nearest = CollisionPointFinder(), CollisionPointFinder(CollisionConfig(patch_band=0.0))
+    worst = {"patch": 0.0, "nearest": 0.0}
+    for _ in range(40):
+        s_u, s_w = rng.uniform(-0.05, 0.05, (2, 400))
+        pts = mid + (R[4] + 0.1 + rng.normal(0.0, 0.005, 400))[:, None] * n + s_u[:, None] * u + s_w[:, None] * w
+        sigma = np.full(400, 0.005)
+        for name, finder in (("patch", patch), ("nearest", nearest)):
+            est = finder.find(pts, J, R, point_sigma=sigma)
+            assert est.links_above == 5
+            dirn = (est.p_co - est.p_cr) / est.d
+            worst[name] = max(worst[name], float(np.degrees(np.arccos(np.clip(dirn @ n, -1, 1)))))
+        assert patch.find(pts, J, R, point_sigma=sigma).d == pytest.approx(
+            nearest.find(pts, J, R, point_sigma=sigma).d, abs=1e-12)
+    assert worst["patch"] < 5.0 and worst["nearest"] > 10.0, worst
+
+
 def test_no_obstacle_points_means_no_obstacle():
     J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
     est = CollisionPointFinder().find(np.zeros((0, 3)), J, R)

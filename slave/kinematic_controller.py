@@ -36,7 +36,13 @@ Choices (the paper leaves them open):
 * The 1×7 rows are inverted as rᵀ/(r rᵀ + ε²) with ε = row_damping · sqrt(|v|² + v_floor²)
   (v = ẋ_o or ẋ_r): relative damping, because r scales with |v| — a p_cr that moves less
   than row_damping [m/rad] per unit null-space motion is poorly placed and gets a
-  bounded, not a huge, z: at most |v|/(2 row_damping), 15 rad/s at v_max. That alone
+  bounded, not a huge, z: at most |v|/(2 row_damping), 3.75 rad/s at v_max. Where the
+  null space can hardly move p_cr along n (|r| ≲ row_damping), the sign of the exact z
+  follows the noise of n: with row_damping 0.01 a box held beside the upper arm, seen
+  by the Kinect, drove s0/e0 back and forth at their speed caps, once a frame, and the
+  EE deviated 31 mm (13 mm with the steadier direction of perception's near patch);
+  0.04 gives such rows a fraction |r|²/(|r|² + 0.04²) of their push (7.0 mm there,
+  and 11 → 2 mm in the fixed D9c case). That alone
   let a closest point near the hand (link 7, which the null space can hardly move
   without moving the EE) ask for joint speeds the velocity scaling then had to cut, and
   the dynamic level lagged (a capsule beside the hand in experiment C: 22 mm EE
@@ -190,7 +196,7 @@ class KinematicParams:
     k_p: float = 25.0  # [1/s] EE feedback of the parallel system onto the θ_d EE
     w0: float = 0.03  # [m³/rad³] manipulability below which J_e† is damped
     lambda_max: float = 0.05  # [m/rad] damping at manipulability 0
-    row_damping: float = 0.01  # [m/rad] relative damping of the reduced rows (17), (18)
+    row_damping: float = 0.04  # [m/rad] relative damping of the reduced rows (17), (18)
     row_z_max: float = 5.0  # [rad/s] no reduced row asks for more null-space speed than this (nor any joint beyond vmax)
     row_velocity_floor: float = 0.002  # [m/s] reduced rows fade out below this |ẋ_o|, |ẋ_r|
     joint_margin: float = 0.02  # [rad] θ_d kept this far inside the URDF limits

@@ -131,9 +131,11 @@ def test_rank2_collision_point_still_avoids_through_10(kin):
         assert np.all(np.abs(dq) < 0.9 * VELOCITY_LIMITS)  # no scaling interfered
         assert np.abs(kin.ee_jacobian(q) @ dq - xdot_d).max() < 1e-9  # EE task unaffected
         v_cr = j_o @ dq
-        # (10): x_o'^T x_o = x_o'^T J_o dq up to the row damping (~5% here, p_cr being
-        # close to the shoulder): p_cr moves away along x_o
-        assert v_cr @ xdot_o > 0.9 * (xdot_o @ xdot_o)
+        # (10): x_o'^T x_o = x_o'^T J_o dq up to the row damping, the fraction
+        # |r|^2/(|r|^2 + row_damping^2) of the push: p_cr close to the shoulder moves
+        # ~0.07 m along n per rad of null-space motion, so 0.73 of it at 0.04 m/rad
+        # (0.003 without avoidance): p_cr moves away along x_o
+        assert v_cr @ xdot_o > 0.65 * (xdot_o @ xdot_o)
         free = KinematicController(params, kin, q, avoidance=False, restoration=False, fast=fast)
         _, dq_free = free.step(DT, kin.ee_position(q), xdot_d, col)
         assert (j_o @ dq_free) @ xdot_o < 0.5 * (xdot_o @ xdot_o)

@@ -65,10 +65,11 @@ def test_B_transformation_bounds_the_transient():
     off = run("tracking", "controller.error_transform=false")
     assert on["envelope_violations"] == 0
     # the transformation's extra gain (2 k1 rho eta + rho_dot/rho e) settles the start
-    # transient faster; it swings slightly past zero where the overdamped baseline does not
+    # transient faster (0.29 vs 0.60 s when measured); with k2 damping that faster loop
+    # (zeta >= 0.91) it swings no further past zero than the overdamped baseline (0 and 0)
     assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
-    assert on["overshoot_rad"] < 0.5 * 0.15  # far inside delta * rho0 (Lemma 2)
-    # and along the line the transformed loop lags less (0.3 vs 0.9 mrad when measured)
+    assert on["overshoot_rad"] <= off["overshoot_rad"] + 1e-4
+    # and along the line the transformed loop lags less (0.27 vs 0.77 mrad when measured)
     assert on["tracking_error_max_rad"] < 0.7 * off["tracking_error_max_rad"]
 
 

@@ -50,7 +50,9 @@ def check_display() -> None:
     except Exception as exc:  # the GLFW shared library is missing, ...
         raise NoDisplayError(f"no display: GLFW is unavailable ({exc}); {NO_DISPLAY_HINT}") from None
     if not ok:
-        raise NoDisplayError(f"no display: GLFW could not initialise on DISPLAY={os.environ.get('DISPLAY')!r} "
+        why = glfw.get_error()[1]
+        why = f": {why.decode(errors='replace')}" if why else ""
+        raise NoDisplayError(f"no display: GLFW could not initialise on DISPLAY={os.environ.get('DISPLAY')!r}{why} "
                              f"(is an X server running there?); {NO_DISPLAY_HINT}")
     glfw.terminate()  # the viewer's own thread initialises GLFW again
 

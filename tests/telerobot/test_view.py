@@ -62,12 +62,16 @@ def yellow_mask(img: np.ndarray) -> np.ndarray:
 
 # ============================================================================ fixtures
 def _display_ready(display: str) -> bool:
+    """The view's own test: GLFW initialises on ``display`` (in a child, as the view will).
+    A screen grab alone succeeded while GLFW still failed ("no display") on a loaded host."""
     from PIL import ImageGrab
     try:
         ImageGrab.grab(xdisplay=display)
     except OSError:
         return False
-    return True
+    r = subprocess.run([PY, "-c", "from telerobot.view import check_display; check_display()"],
+                       env=env_with(DISPLAY=display), capture_output=True, text=True, timeout=60)
+    return r.returncode == 0
 
 
 @pytest.fixture(scope="module")

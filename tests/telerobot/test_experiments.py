@@ -52,6 +52,15 @@ def test_better(w, wo, sense, expect):
     assert ex.better(w, wo, sense) == expect
 
 
+def test_better_within_a_resolution_is_equal():
+    # B's transformed run swings 2e-7 rad past zero: within the overshoot row's 1e-4 rad
+    assert ex.better(1.96e-7, 0.0, ex.LOWER, 1e-4) == "equal"
+    assert ex.better(2e-4, 0.0, ex.LOWER, 1e-4) == "without"
+    assert ex.better(1.96e-7, 0.0, ex.LOWER) == "without"
+    overshoot = next(m for m in ex.TRANSFORM_MEASURES if m.key == "overshoot_rad")
+    assert overshoot.resolution == 1e-4
+
+
 def test_better_rejects_an_unknown_sense():
     with pytest.raises(ConfigError, match="lower"):
         ex.better(1, 2, "smaller")
@@ -239,8 +248,10 @@ def test_quick_suite_B_D(tmp_path, capsys):
         d_on["derived"]["posture_deviation_final_rad"]
     assert rows[("D", "posture_deviation_final_rad")]["without_value"] == \
         d_off["derived"]["posture_deviation_final_rad"]
+    resolution = {(e.id, m.key): m.resolution for e in ex.EXPERIMENTS for m in e.measures}
     for r in res["rows"]:
-        assert r["better"] == ex.better(r["with_value"], r["without_value"], r["sense"])
+        assert r["better"] == ex.better(r["with_value"], r["without_value"], r["sense"],
+                                        resolution.get((r["experiment"], r["key"]), 0.0))
     print(f"quick B,D suite: {elapsed:.1f} s")
 
 

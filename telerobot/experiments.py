@@ -109,7 +109,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "damped at B's start posture, ζ_i = ½√(k2_i/(M_ii K_p)) ≥ 0.91 (M_ii from Pinocchio; a "
         "test keeps this true), and so the baseline overdamped (ζ_i ≥ 1.38): neither error swings "
         "past zero here (both under 10⁻⁶ rad), and the overshoot row is a tie. With shared "
-        "gains ζ_i is always lower with the transformation (K_p > k1), so on this rigid plant "
+        "gains ζ_i is always lower with the transformation (K_p > k1), so in the linearised loop of this rigid plant "
         "the baseline cannot swing further past zero than the transformed loop. The paper's baseline overshoot on "
         "the real Baxter comes from what this plant lacks (an unmodelled load, friction, "
         "series-elastic actuators); B-payload is the comparison where the plain loop meets an "

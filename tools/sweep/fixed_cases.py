@@ -7,7 +7,7 @@ not measurable (a sweep artifact); D2c/D4c go 0.1 m further. D9 starts (and ends
 from link 1 (S0-S1), inside d_o: the case for an obstacle first seen there (onset ramp).
 D9c starts 0.1 m lower, still 0.156 m from link 1 (so neither restores), and rises past
 the shoulder: the other links' rows join one by one as it comes, and the avoiding motion
-flipped when one joined: 20 mm of EE deviation at k2 and row_damping half of today's,
+flipped when one joined: 20 mm of EE deviation with half today's k2 and row_damping 0.01,
 2.2 mm (truth) and 2.5 mm (Kinect) since.
 """
 import json

@@ -65,6 +65,8 @@ class CollisionConfig:
     def __post_init__(self) -> None:
         if self.k_nearest < 1:
             raise ConfigError("CollisionConfig.k_nearest must be >= 1")
+        if not self.patch_band >= 0.0:  # also NaN
+            raise ConfigError(f"CollisionConfig.patch_band must be >= 0 [m], got {self.patch_band}")
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,14 @@ def test_direction_of_a_noisy_face_along_the_link_is_its_normal():
     assert worst["patch"] < 5.0 and worst["nearest"] > 10.0, worst
 
 
+@pytest.mark.parametrize("band", [-0.01, float("nan")])
+def test_patch_band_must_be_a_length(band):
+    from common.errors import ConfigError
+    from perception.collision_points import CollisionConfig
+    with pytest.raises(ConfigError, match="patch_band"):
+        CollisionConfig(patch_band=band)
+
+
 def test_no_obstacle_points_means_no_obstacle():
     J, R = arm_chain(skeleton(NATURAL_POSTURE), "right")
     est = CollisionPointFinder().find(np.zeros((0, 3)), J, R)

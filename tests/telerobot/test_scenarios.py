@@ -66,7 +66,8 @@ def test_B_transformation_bounds_the_transient():
     assert on["envelope_violations"] == 0
     # the transformation's extra gain (2 k1 rho eta + rho_dot/rho e) settles the start
     # transient faster (0.29 vs 0.60 s when measured); with k2 damping that faster loop
-    # (zeta >= 0.91) it swings no further past zero than the overdamped baseline (0 and 0)
+    # (zeta >= 0.91) it swings no further past zero than the overdamped baseline (2e-7 and
+    # 0 rad when measured; 1e-4 rad is the experiments table's resolution for overshoot)
     assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
     assert on["overshoot_rad"] <= off["overshoot_rad"] + 1e-4
     # and along the line the transformed loop lags less (0.27 vs 0.77 mrad when measured)

@@ -331,9 +331,7 @@ class CollisionPointFinder:
             j = int(ki[k, 0]) if P is not None else -1
             if j >= 0 and kd[k, 0] < lbd[k]:
                 q = P[j]
-                a, ab = J[k], J[k + 1] - J[k]
-                den = float(ab @ ab)
-                t = min(max(float((q - a) @ ab) / den, 0.0), 1.0) if den > 1e-18 else 0.0
+                t = float(_seg_dist(q[0], q[1], q[2], J[k], J[k + 1])[1])
                 if exact is not None and exact[j]:
                     d = float(kd[k, 0])
                 else:
@@ -373,12 +371,10 @@ class CollisionPointFinder:
         if np.count_nonzero(sel) < 2:
             return t, q
         c = P[sel].mean(axis=0)
-        ab = b - a
-        den = float(ab @ ab)
-        tc = min(max(float((c - a) @ ab) / den, 0.0), 1.0) if den > 1e-18 else 0.0
-        if np.linalg.norm(c - (a + tc * ab)) < 0.5 * np.linalg.norm(q - (a + t * ab)):
+        rc, tc = _seg_dist(c[0], c[1], c[2], a, b)
+        if rc < 0.5 * _seg_dist(q[0], q[1], q[2], a, b)[0]:
             return t, q
-        return tc, c
+        return float(tc), c
 
     def _measured_distance(self, dist, exact, point_sigma) -> float:
         """d from the measured points' surface distances ``dist``: the mean of the k

@@ -45,8 +45,7 @@ def main() -> None:
         if not a.t_from <= t <= a.t_to:
             continue
         caps = skeleton(ws.q_right, ws.q_left)
-        obs = [{"name": o.name, "shape": o.shape, "size": tuple(o.size[:3]), "pos": tuple(o.pos),
-                "quat": tuple(o.quat)} for o in ws.obstacles]
+        obs = ws.obstacles  # the Kinect takes world/state's Obstacle records as the node does
         est = pl.process(cam.render(caps, obs).depth_mm, caps, arms=("right",)).arms["right"]
         cam._pose_scene(caps, obs)
         right = [i for i, c in enumerate(caps) if str(c[3]).startswith("right_")]

@@ -437,6 +437,7 @@ def test_peek_header_reads_what_the_encoder_wrote(i, h):
     assert peek_header(msgpack.packb(d)) == (0, seq, stamp)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(st.one_of(st.binary(max_size=64), ANY.map(msgpack.packb), _mangled(M.SlaveState)))
 def test_peek_header_on_garbage_is_none_or_a_valid_header(data):

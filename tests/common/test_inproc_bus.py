@@ -33,6 +33,7 @@ def test_delivery_waits_for_the_configured_delay_in_sim_time():
     assert sub.last_recv_ns == 25 * MS
 
 
+@pytest.mark.slow
 def test_loss_rate_is_statistically_right_and_seeded():
     n, p = 20_000, 0.1
     counts = []

@@ -331,6 +331,7 @@ class WallBus(Bus):
         self.taps.append(callback)
 
 
+@pytest.mark.slow
 def test_missed_deadlines_warn_publish_an_event_and_reach_the_heartbeat(caplog):
     bus = WallBus()
     got: list = []

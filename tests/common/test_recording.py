@@ -93,6 +93,7 @@ def test_series_flattens_keyed_records(tmp_path):
     assert s["arms.right.p_cr"].shape == (3, 3)
 
 
+@pytest.mark.slow
 def test_killed_writer_file_readable_to_last_chunk(tmp_path):
     """A writer process SIGKILLed mid-run: every flushed chunk is readable, nothing after."""
     p = tmp_path / "k.mcap"

@@ -7,6 +7,8 @@ import signal
 import threading
 import time
 
+import pytest
+
 from common.stopflag import StopFlag, signals_handled
 
 
@@ -50,6 +52,7 @@ def test_first_reason_wins_and_wait_times_out_when_unset():
     assert flag.reason == "duration" and flag.wait(0)
 
 
+@pytest.mark.slow
 def test_survives_a_signal_storm_while_waiting(tmp_path):
     # the same storm deadlocks the old pattern (handler calling Event.set() while the loop
     # waits on that Event) within seconds here: 2 ms between signals, for 3 s

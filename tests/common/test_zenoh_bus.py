@@ -455,6 +455,7 @@ def test_a_client_with_nothing_at_its_endpoint_is_told_so_in_our_words(caplog):
     assert raw and "Unable to connect" in raw[0]  # the raw text is kept for -v
 
 
+@pytest.mark.slow
 def test_a_peer_whose_connect_nobody_answers_warns_once(monkeypatch, caplog):
     import common.zenoh_bus as zb
 

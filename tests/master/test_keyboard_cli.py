@@ -154,6 +154,7 @@ def master():
     m.close()
 
 
+@pytest.mark.slow
 def test_keys_move_x_d_by_the_mapped_step_and_quit_cleanly(master):
     A = WorkspaceMapping().linear  # R_z(beta) S_m [m/mm]
     master.wait(lambda: master.settled_at(X_E), "the first commands at the slave's end effector")
@@ -213,6 +214,7 @@ def test_help_documents_the_keys():
         assert text in p.stdout
 
 
+@pytest.mark.slow
 def test_scripted_line_over_zenoh_runs_to_its_end_and_exits():
     port, robot = free_port(), f"linetest{os.getpid()}x{free_port()}"
     with ZenohBus.open(NetConfig(mode="peer", listen=(f"tcp/127.0.0.1:{port}",), connect=(), robot=robot)) as bus:

@@ -3,11 +3,14 @@
 
 import math
 
+import pytest
+
 from perception.bench import bench
 
 KEYS = {"perception_frame_ms", "depth_synth_ms", "depth_synth_node_ms", "depth_synth_reference_ms"}
 
 
+@pytest.mark.slow
 def test_bench_reports_positive_medians():
     out = bench(frames=10, warmup=2)
     assert set(out) == KEYS

@@ -270,6 +270,7 @@ def test_a_degenerate_world_is_refused_and_the_next_imaged():
     assert rig.host.rejected == {"world/state: degenerate": 2}
 
 
+@pytest.mark.slow
 def test_no_kernel_compiles_after_start_up():
     """A fresh process (nothing compiled by earlier tests): after PerceptionNode's start-up,
     51 frames of varied, large, absurd and empty scenes compile no kernel (a compile

@@ -145,6 +145,7 @@ def test_links_above_for_an_obstacle_next_to_each_link(link):
     assert est.d == pytest.approx(min(d_links), abs=0.02)
 
 
+@pytest.mark.slow
 def test_accuracy_sweep_against_exact_geometry():
     """150 seeded samples: sphere/box/capsule obstacles, random size and orientation,
     next to a random right-arm link in a random direction, d_true uniform in
@@ -170,6 +171,7 @@ def _random_rotation(rng):
     return Q * np.sign(np.diag(Rr))
 
 
+@pytest.mark.slow
 def test_segment_box_distance_matches_dense_sampling():
     """Property test, 400 seeded random boxes (half-sizes 5 mm - 1 m, random axes) and
     segments (0-1.2 m, some degenerate to a point, some through the box): the closed

@@ -156,6 +156,7 @@ def test_bad_actuator_config_is_a_config_error(kw):
         SimConfig(**kw)
 
 
+@pytest.mark.slow
 def test_scenario_key_selects_the_plant():
     from common import scenario
     from slave.node import SlaveNode

@@ -80,12 +80,14 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_held_ee_obstacle_is_avoided_and_posture_restored(case):
     name, overrides = CASES[case]
     assert_held_ee_case(run(name, overrides))
 
 
+@pytest.mark.slow
 def test_C_other_obstacle_on_the_forearm_path():
     """Experiment C with a bigger ball further along the forearm's way to B (hit without
     avoidance: 6530 contact steps in the sweep)."""
@@ -97,6 +99,7 @@ def test_C_other_obstacle_on_the_forearm_path():
     assert m["waypoints_reached"] and len(m["waypoint_errors_m"]) >= 3, m["waypoint_errors_m"]
 
 
+@pytest.mark.slow
 def test_box_from_the_side_at_top_speed_with_the_kinect():
     """The elbow-box-side-0.3 case through the synthetic Kinect pipeline. Its distance
     alternates by ±4 cm from frame to frame with single frames up to 9 cm too close;
@@ -106,6 +109,7 @@ def test_box_from_the_side_at_top_speed_with_the_kinect():
     assert_held_ee_case(run("restoration", CASES["elbow-box-side-0.3"][1], source="kinect"), d_min=D_C - 0.02)
 
 
+@pytest.mark.slow
 def test_C_capsule_along_the_forearm_keeps_the_ee_and_the_envelope():
     """A vertical capsule (r 0.04 m, half-length 0.08 m) beside the forearm in experiment
     C: links 4, 5 and 6 are about equally close, and with one avoidance row at the closest
@@ -122,6 +126,7 @@ def test_C_capsule_along_the_forearm_keeps_the_ee_and_the_envelope():
     assert m["ee_deviation_max_m"] <= 0.01, m["ee_deviation_max_m"]
 
 
+@pytest.mark.slow
 def test_sphere_rising_below_the_elbow_past_the_shoulder_keeps_the_envelope():
     """A sphere (r = 0.06 m) rising at 0.2 m/s from below the shoulder to 0.10 m below the
     elbow, the EE held (sweep case D9). A known limit, not the issue's requirement: the

@@ -60,6 +60,7 @@ def cycle_rms(e):
     return np.array([np.sqrt((e[i * per : (i + 1) * per] ** 2).mean()) for i in range(len(e) // per)])
 
 
+@pytest.mark.slow
 def test_constant_unknown_torque_is_learnt():
     d = np.array([2.0, -12.0, 5.0, -8.0, 1.0, -1.0, 0.3])  # [N m]
     _, e_nn, _, c = simulate(DynamicParams(), 6.0, fixed, lambda q: d)
@@ -76,6 +77,7 @@ def test_constant_unknown_torque_is_learnt():
 PLANT_GAINS = dict(gamma_M=0.5, gamma_C=1.0, gamma_G=20.0, gamma_f=5.0)
 
 
+@pytest.mark.slow
 def test_error_falls_cycle_by_cycle_on_periodic_reference():
     _, e, _, c = simulate(DynamicParams(**PLANT_GAINS), 5 * PERIOD, periodic, payload)
     _, e_pd, _, _ = simulate(DynamicParams(neural=False), 5 * PERIOD, periodic, payload)

@@ -303,6 +303,7 @@ def test_obstacle_near_elbow_is_avoided_with_ee_held(kin):
     assert on[:, 4].max() > 0.5  # alpha engaged
 
 
+@pytest.mark.slow
 def test_restoration_after_obstacle_leaves(kin):
     log = _obstacle_run(kin, avoidance=True, restoration=True, leave_s=3.0, total_s=9.0)
     t, gap, ee = log[:, 0], log[:, 3], log[:, 2]
@@ -317,6 +318,7 @@ def test_restoration_after_obstacle_leaves(kin):
     assert stay[-1, 3] > 0.15
 
 
+@pytest.mark.slow
 def test_kernel_matches_reference_over_a_run(kin):
     """2.5 s of the elbow run (approach, avoidance, restoration): compiled kernel and numpy
     reference give the same trajectory, to 1e-9 (m, rad, and α)."""
@@ -326,6 +328,7 @@ def test_kernel_matches_reference_over_a_run(kin):
 
 
 # --- joint limits --------------------------------------------------------------------
+@pytest.mark.slow
 def test_joint_limits_never_violated_random_targets(kin):
     """20 s of random targets (some unreachable) every 0.4 s, random obstacles, starting
     with e1 close to its lower limit: θ_d stays inside the box, θ̇_d inside 0.9 x limits."""
@@ -625,6 +628,7 @@ def _two_sphere_run(kin, per_link, ref, far_links=False, ticks=1500):
     return ctl, _per_link_truth(kin.joint_points(ctl.theta_d), R, spheres)[2], ee
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ref", [False, True])
 def test_per_link_data_gives_both_links_their_rows(kin, ref):
     """Two obstacles at two links, perception's main pair always naming the nearer (A at

@@ -144,6 +144,7 @@ def attack_variants(msg, real: int):
 
 
 # -- the max-seq message -------------------------------------------------------------------------
+@pytest.mark.slow
 def test_max_seq_master_command_real_master_keeps_control(procs, tmp_path):
     port = free_port()
     metrics = tmp_path / "slave.json"
@@ -218,6 +219,7 @@ RealtimeHost(Perception(), bus).run()
 """
 
 
+@pytest.mark.slow
 def test_max_seq_perception_collision_real_perception_keeps_control(procs, tmp_path):
     port = free_port()
     metrics = tmp_path / "slave.json"
@@ -279,6 +281,7 @@ def test_max_seq_perception_collision_real_perception_keeps_control(procs, tmp_p
     assert sub["rejected"].get("future stamp") == 1 and sub["other"] >= 2, sub
 
 
+@pytest.mark.slow
 def test_max_seq_slave_state_subscribers_keep_following_the_real_slave(procs, tmp_path):
     port = free_port()
     slave = procs.start("slave", ["-m", "telerobot", "slave", "--scenario", "idle", *NODE, *net(port, True)])
@@ -305,6 +308,7 @@ def test_max_seq_slave_state_subscribers_keep_following_the_real_slave(procs, tm
 
 
 # -- a second session interleaving its own commands --------------------------------------------------
+@pytest.mark.slow
 def test_interleaving_second_session_is_never_acted_on(procs, tmp_path):
     port = free_port()
     metrics = tmp_path / "slave.json"
@@ -352,6 +356,7 @@ def test_interleaving_second_session_is_never_acted_on(procs, tmp_path):
 
 
 # -- one writer per role ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_second_slave_is_refused_with_exit_status_and_message(procs, tmp_path):
     port = free_port()
     slave = procs.start("slave", ["-m", "telerobot", "slave", "--scenario", "idle", *NODE, *net(port, True)])
@@ -371,6 +376,7 @@ def test_second_slave_is_refused_with_exit_status_and_message(procs, tmp_path):
     assert {m.src for _, _, m in rec.messages("slave/state")} == {first}  # the refused one published nothing
 
 
+@pytest.mark.slow
 def test_second_master_refused_then_takes_over_explicitly(procs, tmp_path):
     port = free_port()
     slave = procs.start("slave", ["-m", "telerobot", "slave", "--scenario", "tracking", *NODE, *net(port, True)])

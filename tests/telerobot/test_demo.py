@@ -8,6 +8,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from common.recording import read_recording
 from common.waiting import free_port, wait_until
 
@@ -44,6 +46,7 @@ def _demo(out, port, *extra):
     )
 
 
+@pytest.mark.slow
 def test_demo_runs_to_completion_and_reports(tmp_path):
     port = free_port()
     proc = _demo(tmp_path, port, "--set", "duration_s=4")
@@ -66,6 +69,7 @@ def test_demo_runs_to_completion_and_reports(tmp_path):
     assert not _children_left(port)
 
 
+@pytest.mark.slow
 def test_sigterm_stops_every_child_and_keeps_the_recording(tmp_path):
     port = free_port()
     proc = _demo(tmp_path, port, "--set", "duration_s=60")

@@ -136,6 +136,7 @@ def check_reaction(r: dict, what: str) -> None:
     assert TIMEOUT_S + DELIVERY_S <= HOLD_WITHIN_S
 
 
+@pytest.mark.slow
 def test_master_killed_slave_holds_then_restarted_master_takes_over(procs, tmp_path):
     port = free_port()
     slave = procs.start(
@@ -198,6 +199,7 @@ while True:
 """
 
 
+@pytest.mark.slow
 def test_perception_killed_slave_holds_then_resumes(procs, tmp_path):
     port = free_port()
     slave = procs.start(

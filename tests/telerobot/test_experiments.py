@@ -275,6 +275,7 @@ def test_bad_set_key_is_a_usage_error_before_any_run(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_quick_suite_B_D(tmp_path, capsys):
     out = tmp_path / "exp"
     t0 = time.perf_counter()
@@ -334,6 +335,7 @@ def test_quick_suite_B_D(tmp_path, capsys):
     print(f"quick B,D suite: {elapsed:.1f} s")
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_pool_and_writes_what_finished(tmp_path):
     # the process group gets SIGINT, as from a terminal; the workers ignore it, the parent stops them
     # a shell's background job inherits SIGINT ignored; a terminal's foreground job does not

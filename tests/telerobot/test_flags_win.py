@@ -13,6 +13,7 @@ import pytest
 from common.waiting import free_port, wait_until
 
 PY = sys.executable
+pytestmark = pytest.mark.slow  # real processes, each starting its node
 
 
 def _scenario(tmp_path, robot: str) -> str:
@@ -54,7 +55,6 @@ def test_master_input_flags_beat_the_scenario():
     assert "waypoints input at 100 Hz" in plain, plain  # nothing typed: the scenario's
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("command", ["slave", "perception", "record"])
 def test_a_typed_robot_beats_the_scenario_robot(tmp_path, command):
     sc = _scenario(tmp_path, "from_scenario")

@@ -334,6 +334,7 @@ def test_cloud_superpixels_and_the_robot_model(source, exported):
     assert desc["data"] == model_path().read_text()
 
 
+@pytest.mark.slow
 def test_topic_filter_keeps_only_matching_topics(source, tmp_path):
     src, truth = source
     for extra, want in (

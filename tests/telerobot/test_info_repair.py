@@ -108,6 +108,7 @@ def _kill_recorder_mid_run(tmp_path):
     return out, kill_ns
 
 
+@pytest.mark.slow
 def test_sigkilled_recorder_repaired_for_the_standard_indexed_reader(tmp_path, cli):
     from mcap.exceptions import McapError
 
@@ -155,6 +156,7 @@ def test_sigkilled_recorder_repaired_for_the_standard_indexed_reader(tmp_path, c
     assert "counts reconstructed by telerobot repair" in format_info(d)
 
 
+@pytest.mark.slow
 def test_repair_refuses_without_leaving_files(tmp_path, cli):
     p = two_publisher_recording(tmp_path / "a.mcap")
     data = p.read_bytes()

@@ -254,6 +254,7 @@ def test_floor_sleeper_is_a_real_command():
     assert len(late) == 20 and min(late) >= 0.0
 
 
+@pytest.mark.slow
 def test_loopback_probe(tmp_path):
     s = probe_loopback(tmp_path / "probe.mcap", n=500, rate_hz=200.0)
     f = s["floor"]

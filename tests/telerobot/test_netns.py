@@ -139,6 +139,7 @@ def run_three_machines(tb, tmp_path, slave_extra: list[str] = ()) -> tuple:
     return read_recording(rec_path), sc_name, perception is not None
 
 
+@pytest.mark.slow
 def test_three_namespaces_slave_master_recorder(testbed, tmp_path):
     rec, sc_name, ran_perception = run_three_machines(testbed, tmp_path)
     topics = rec.topics()

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from common.messages import NO_OBSTACLE_DISTANCE_M, SlaveState
 from telerobot.runtime.inproc import InProcessRuntime
 
 
+@pytest.mark.slow
 def test_report_says_no_obstacle_when_the_scene_has_none(tmp_path):
     from common import scenario
     from telerobot.cli.report import write_report

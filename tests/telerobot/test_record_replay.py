@@ -211,6 +211,7 @@ def net():
 
 
 # ============================================================================ tests
+@pytest.mark.slow
 def test_sigint_loses_nothing(tmp_path, net):
     port, robot = net
     rec_proc, out = start_recorder(tmp_path, port, robot)
@@ -233,6 +234,7 @@ def test_sigint_loses_nothing(tmp_path, net):
     assert rec.series("slave/state")["q"].shape == (sent["slave/state"], 7)
 
 
+@pytest.mark.slow
 def test_sigkill_loses_at_most_1_5_s(tmp_path, net):
     port, robot = net
     rec_proc, out = start_recorder(tmp_path, port, robot)
@@ -253,6 +255,7 @@ def test_sigkill_loses_at_most_1_5_s(tmp_path, net):
     assert 0 <= lost_s <= 1.5
 
 
+@pytest.mark.slow
 def test_10x_load_zero_gaps(tmp_path, net):
     port, robot = net
     duration = float(os.environ.get("TELEROBOT_SOAK_S", "10"))
@@ -280,6 +283,7 @@ def test_10x_load_zero_gaps(tmp_path, net):
     assert counts.get("rejected") == {}
 
 
+@pytest.mark.slow
 def test_replay_republishes_in_order_with_timing(tmp_path, net):
     from common.messages import MasterCommand, SlaveState
     from common.recording import RecordingWriter
@@ -508,6 +512,7 @@ def test_replayer_collector_off_during_a_pass_and_restored(tmp_path):
         ReplayConfig(spin_us=-1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["missing", "empty", "text", "truncated", "corrupt"])
 def test_bad_files_give_recording_error_and_cli_exit_1(tmp_path, kind):
     from common.messages import SlaveState

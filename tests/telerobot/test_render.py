@@ -73,6 +73,7 @@ def tiles(png: Path, n: int, width: int = W) -> list[np.ndarray]:
     return [img[:, i * (width + gap) : i * (width + gap) + width] for i in range(n)]
 
 
+@pytest.mark.slow
 def test_render_writes_a_strip_of_moving_frames_and_an_animation_of_the_run(recording, tmp_path):
     from PIL import Image
 
@@ -100,6 +101,7 @@ def test_render_writes_a_strip_of_moving_frames_and_an_animation_of_the_run(reco
     assert abs(total_ms / 1000.0 - duration) <= 1.0 / FPS + 1e-9
 
 
+@pytest.mark.slow
 def test_render_at_chosen_times_strip_only(recording, tmp_path):
     r = render(
         str(recording),
@@ -124,6 +126,7 @@ def test_render_at_chosen_times_strip_only(recording, tmp_path):
     assert np.abs(a[H // 6 :].astype(int) - b[H // 6 :].astype(int)).sum() > 0
 
 
+@pytest.mark.slow
 def test_keyframe_strip_api_for_report(recording, tmp_path):
     from common.recording import read_recording
     from telerobot.viz.render import keyframe_strip
@@ -145,6 +148,7 @@ def test_corrupt_recording_is_a_clear_error(tmp_path, content):
     assert not (tmp_path / "o" / "keyframes.png").exists()
 
 
+@pytest.mark.slow
 def test_missing_file_and_bad_flags(tmp_path):
     r = render(str(tmp_path / "nope.mcap"), "--out", str(tmp_path))
     assert r.returncode == 1 and "no such recording" in r.stderr
@@ -188,6 +192,7 @@ def test_markers_and_obstacle_shapes_on_the_view_model():
     assert add_markers(small, Markers(x_d=np.zeros(3), p_cr=np.zeros(3), p_co=np.ones(3))) == 2  # full: stops
 
 
+@pytest.mark.slow
 def test_strip_works_when_mujoco_was_imported_first_without_a_display(recording, tmp_path):
     """telerobot report may import mujoco before telerobot.viz.render: still renders (on EGL)."""
     code = (
@@ -220,6 +225,7 @@ def robot_silhouette(fr, state) -> tuple[np.ndarray, np.ndarray]:
     return robot, robot & (m.geom_type[ids] == mujoco.mjtGeom.mjGEOM_MESH)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("camera", ["oblique", "front", "right"])
 def test_the_render_draws_baxters_meshes_not_the_capsules(camera):
     """The silhouette of the meshes differs from the capsules' (IoU measured 0.61-0.68 at

@@ -224,6 +224,7 @@ def test_loop_is_one_live_publisher_that_a_latest_wins_subscriber_follows(tmp_pa
 
 
 # ============================================================================ rate
+@pytest.mark.slow
 @pytest.mark.parametrize("rate", [0.5, 2.0])
 def test_rate_actually_played_within_2_percent(tmp_path, rate):
     rec = make_recording(tmp_path / "s.mcap", n=400, step_ms=2.5, every_cmd=0)  # 1 s
@@ -237,6 +238,7 @@ def test_rate_actually_played_within_2_percent(tmp_path, rate):
     assert got == pytest.approx(rate, rel=0.02)
 
 
+@pytest.mark.slow
 def test_rate_keys_up_and_down_change_the_played_rate(tmp_path):
     rec = make_recording(tmp_path / "s.mcap", n=1000, step_ms=2.0, every_cmd=0)  # 2 s
     bus = ListBus()
@@ -542,6 +544,7 @@ def test_the_view_follows_a_looping_replay(tmp_path):
     print(f"view: first pass up to t={max(first):.3f} s, second pass {min(second):.3f} -> {max(second):.3f} s")
 
 
+@pytest.mark.slow
 def test_replay_cli_two_files_exclude_delay_and_clock(tmp_path):
     """`telerobot replay A B --exclude ... --delay ... --clock-hz ...` as a process, heard
     by the listener of test_record_replay."""

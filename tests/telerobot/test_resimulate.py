@@ -23,6 +23,7 @@ from telerobot.runtime.inproc import InProcessRuntime
 PY = sys.executable
 
 
+@pytest.mark.slow
 def test_inprocess_recording_resimulates_to_the_last_bit(tmp_path):
     # injected delay, jitter and loss on the command link: drawn again from the same seed
     sc = scenarios.load(

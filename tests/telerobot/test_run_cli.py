@@ -10,6 +10,7 @@ from mcap.reader import make_reader
 from common.messages import TOPIC_TYPES
 
 
+@pytest.mark.slow
 def test_run_idle_writes_a_valid_recording_and_metrics(tmp_path, cli):
     out = tmp_path / "idle"
     r = cli("run", "idle", "--out", str(out), "--set", "duration_s=1.0", "--no-figures")
@@ -55,6 +56,7 @@ def test_run_idle_writes_a_valid_recording_and_metrics(tmp_path, cli):
     assert set(TOPIC_TYPES) >= {t for t in m["messages"] if "/" in t and not t.endswith(("event", "heartbeat"))}
 
 
+@pytest.mark.slow
 def test_same_seed_same_messages(tmp_path, cli):
     # heartbeats carry the pid, which differs between processes; everything else must match
     from common.recording import read_recording
@@ -84,6 +86,7 @@ def test_bad_scenario_or_override_exits_2_naming_valid_choices(tmp_path, args, n
     assert needle in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_help_explains_every_subcommand(cli):
     r = cli("--help")
     assert r.returncode == 0 and "run" in r.stdout

@@ -31,6 +31,7 @@ def _num(v) -> float:
     return math.inf if v == "inf" else float(v)
 
 
+@pytest.mark.slow
 def test_A_learning_reduces_the_error_cycle_by_cycle():
     on = run("neural_learning")
     off = run("neural_learning", "controller.neural=false")
@@ -41,6 +42,7 @@ def test_A_learning_reduces_the_error_cycle_by_cycle():
     assert on["envelope_violations"] == 0
 
 
+@pytest.mark.slow
 def test_A_float32_weights_track_like_float64():
     """The float32 weight store (the default, for speed) against float64 in the same
     closed loop: two cycles of A; the cycle RMS agree to 1e-4 relative (measured ~2e-7
@@ -53,6 +55,7 @@ def test_A_float32_weights_track_like_float64():
     assert all(abs(x - y) <= 1e-4 * y for x, y in zip(a, b)), (a, b)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("payload, period", [(0.0, 2.0), (2.0, 2.0), (2.0, 4.0), (0.7, 3.1)])
 def test_A_guarantee_holds_for_other_payloads_and_periods(payload, period):
     m = run(
@@ -93,6 +96,7 @@ def test_C_avoids_at_other_slave_rates(rate_hz):
     assert m["waypoints_reached"]
 
 
+@pytest.mark.slow
 def test_B_transformation_bounds_the_transient():
     on = run("tracking")
     off = run("tracking", "controller.error_transform=false")
@@ -107,6 +111,7 @@ def test_B_transformation_bounds_the_transient():
     assert on["tracking_error_max_rad"] < 0.7 * off["tracking_error_max_rad"]
 
 
+@pytest.mark.slow
 def test_B_without_networks_the_transformation_is_the_guarantee():
     # an unknown 1.3 kg payload and no learning: the plain loop leaves rho(t), the
     # transformed one stays inside it, with less overshoot and a finite settling time
@@ -117,6 +122,7 @@ def test_B_without_networks_the_transformation_is_the_guarantee():
     assert _num(on["settling_time_s"]) < _num(off["settling_time_s"])
 
 
+@pytest.mark.slow
 def test_C_avoidance_with_ground_truth():
     on = run("collision_avoidance", "perception.source=truth")
     off = run("collision_avoidance", "perception.source=truth", "controller.avoidance=false")
@@ -126,6 +132,7 @@ def test_C_avoidance_with_ground_truth():
     assert off["contacts"] > 0  # so the comparison means something
 
 
+@pytest.mark.slow
 def test_C_avoidance_with_perception():
     m = run("collision_avoidance")  # perception.source = "kinect", the default
     assert m["contacts"] == 0
@@ -133,6 +140,7 @@ def test_C_avoidance_with_perception():
     assert m["waypoints_reached"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["truth", "kinect"])
 def test_D_restoration(source):
     m = run("restoration", f"perception.source={source}")
@@ -167,6 +175,7 @@ source = "truth"
 """
 
 
+@pytest.mark.slow
 def test_two_obstacles_at_two_links_are_both_avoided(tmp_path):
     # with only the single closest pair the reported link hopped between the balls:
     # 225 envelope violations, min distance 0.089 m, EE 36.5 mm (truth) before per-link points
@@ -179,6 +188,7 @@ def test_two_obstacles_at_two_links_are_both_avoided(tmp_path):
     assert m["ee_deviation_max_m"] <= 0.01
 
 
+@pytest.mark.slow
 def test_shoulder_obstacle_is_avoided():
     m = run("shoulder", "perception.source=truth")
     off = run("shoulder", "perception.source=truth", "controller.avoidance=false")

@@ -168,6 +168,7 @@ def test_mtls_and_access_control_between_sessions(certs, tmp_path):
         slave.close()
 
 
+@pytest.mark.slow
 def test_secure_processes_forged_commands_never_reach_the_slave(certs, tmp_path):
     port = free_port()
     logs = []
@@ -365,6 +366,7 @@ def test_put_matrix_through_a_router_only_the_owner_gets_through(certs):
     assert m == {(r, t): r in owners(t) for r in ROLES for t in MATRIX_TOPICS}
 
 
+@pytest.mark.slow
 def test_presence_tokens_only_from_their_role(certs):
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"

@@ -106,6 +106,7 @@ def states(rec) -> dict[str, np.ndarray]:
     return {k: v[order] for k, v in st.items()}
 
 
+@pytest.mark.slow
 def test_runaway_targets_from_a_second_session_stay_inside_the_envelope(procs, tmp_path):
     port = free_port()
     sess = Session(port, tmp_path / "rec.mcap")
@@ -155,6 +156,7 @@ def test_runaway_targets_from_a_second_session_stay_inside_the_envelope(procs, t
     assert "Traceback" not in log
 
 
+@pytest.mark.slow
 def test_a_slave_restarted_under_a_running_master_approaches_its_target(procs, tmp_path):
     """The master holds a point 133 mm from the natural posture's end effector (where the
     first slave went); that slave is killed and a new one started at the natural
@@ -213,6 +215,7 @@ def test_a_slave_restarted_under_a_running_master_approaches_its_target(procs, t
 STATUS = re.compile(r"telerobot master: slave status: (.*)")
 
 
+@pytest.mark.slow
 def test_the_operator_is_told_when_the_slave_does_not_follow(procs, tmp_path):
     """An idle slave (its scenario holds a posture): slave/state says mode idle and the
     master's status line says so, not "link ok". A slave waiting for perception holds:

@@ -182,6 +182,7 @@ def env_with(**kw) -> dict:
 
 
 # ============================================================================ tests
+@pytest.mark.slow
 def test_view_draws_the_arm_where_it_is_and_follows_the_joints(xvfb, publisher, tmp_path):
     proc = start(view_cmd(publisher), env_with(DISPLAY=xvfb))
     predictions: dict[tuple, np.ndarray] = {}
@@ -273,6 +274,7 @@ def scene_mismatch(win: np.ndarray, q: np.ndarray) -> np.ndarray:
     return cells
 
 
+@pytest.mark.slow
 def test_view_scene_covers_the_whole_window_at_any_size(xvfb, publisher, tmp_path):
     """The scene fills the window: every cell of it matches an offscreen render of that
     size (the passive viewer drew into two thirds of the screen, the rest black), also
@@ -344,6 +346,7 @@ def test_view_with_a_dead_display_exits_2(tmp_path):
     assert "no display" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_headless_snapshot_of_the_live_view(publisher, tmp_path):
     png = tmp_path / "view.png"
     r = subprocess.run(
@@ -362,6 +365,7 @@ def test_headless_snapshot_of_the_live_view(publisher, tmp_path):
     assert green_mask(img).sum() > 10
 
 
+@pytest.mark.slow
 def test_headless_without_publisher_fails_clearly(tmp_path):
     port = free_port()
     r = subprocess.run(

@@ -118,13 +118,21 @@ class SeqTracker:
             self.unreadable[topic] += 1
             return None
         src, seq, stamp = h
+        self.note(topic, src, seq)
+        return seq, stamp
+
+    def note(self, topic: str, src: int, seq: int) -> None:
+        """Count one message whose header was read already (the recorder's validation)."""
         self.counts[topic] += 1
         key = (topic, src)
         last = self._last.get(key)
+        if last is not None and seq == last + 1:  # the common case first
+            self._last[key] = seq
+            return
         if last is None:
             if len(self._last) >= self.max_publishers:
                 self.untracked += 1
-                return seq, stamp
+                return
             self.publishers[topic] += 1
         elif seq > last + 1 + self.max_gap:
             self.jumps[topic] += 1
@@ -132,7 +140,6 @@ class SeqTracker:
             self.gaps[topic] += seq - last - 1
         if last is None or seq > last:
             self._last[key] = seq
-        return seq, stamp
 
 
 class Bus(ABC):

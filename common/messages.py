@@ -104,6 +104,21 @@ class Message:
         return cls._explain_bytes(data)
 
     @classmethod
+    def check_bytes(cls, data: bytes) -> tuple[int, int, int]:
+        """``(src, seq, stamp_ns)`` of a payload :meth:`from_bytes` accepts, without building
+        the message; the same :class:`MessageError` where it refuses (the recorder)."""
+        plan = cls._plan
+        try:
+            w = plan.decode(data)
+            if w.v == cls.VERSION:
+                plan.check(w)
+                return w.src, w.seq, w.stamp_ns
+        except _REFUSED:
+            pass
+        msg = cls._explain_bytes(data)
+        return msg.src, msg.seq, msg.stamp_ns
+
+    @classmethod
     def _explain_bytes(cls, data: Any):
         """The reference path: raises the MessageError that says what is wrong with ``data``."""
         if not isinstance(data, (bytes, bytearray, memoryview)):

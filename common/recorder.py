@@ -21,18 +21,23 @@ import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable, Iterable
 
 from common.bus import Bus
 from common.errors import MessageError, RecordingError
-from common.messages import Event, Message, type_for_topic
+from common.messages import Event, type_for_topic
 from common.recording import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S, RecordingWriter
 
 log = logging.getLogger(__name__)
 
 EVENT_TOPIC = "recorder/event"
 _STOP = object()
+_UNSEEN = object()
 DRAIN_BATCH = 1024  # samples taken from Zenoh's ring per writer cycle
-IDLE_SLEEP_S = 0.0005  # [s] writer's nap when the ring is empty (at 100 k msg/s: 50 samples wait)
+# [s] the writer's nap once it has emptied the ring: log_time is stamped on arrival, so
+# only the ring (TAP_CAPACITY, 10 s at 100 k msg/s) waits; a shorter nap costs CPU on
+# every recorder (0.5 ms: 22 % of a core at one robot's 1.2 k msg/s, 5 ms: see bench)
+IDLE_SLEEP_S = 0.005
 
 
 class Recorder:
@@ -64,7 +69,7 @@ class Recorder:
         meta = {"robot": getattr(bus, "robot", "baxter"), "topics": pattern}
         meta.update(metadata or {})
         self.writer = RecordingWriter(path, metadata=meta, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
-        self._types: dict[str, type[Message] | None] = {}
+        self._checks: dict[str, Callable[[bytes], tuple[int, int, int]] | None] = {}  # None: unknown topic
         self._event_pub = bus.publisher(EVENT_TOPIC) if publish_events else None
         self._reported: dict[tuple[str, str], float] = {}
         self.rejected: Counter[str] = Counter()  # per reason, all topics
@@ -78,7 +83,7 @@ class Recorder:
         self._max_queue = max_queue
         self._thread: threading.Thread | None = None
         self._drain = None
-        self._idle_marks: list[threading.Event] = []
+        self._idle_marks: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
         self._token = None
         try:  # presence: a recorder is up (not a writer role: any number may run)
             from common.presence import NodeToken
@@ -107,12 +112,12 @@ class Recorder:
         if not self._threaded:
             with self._lock:
                 if not self._closed:
-                    self._handle(topic, data, recv_ns)
+                    self._write(((topic, bytes(data), recv_ns),))
             return
         if self._q.qsize() >= self._max_queue:
             self.dropped += 1
             return
-        self._q.put((topic, data, recv_ns))
+        self._q.put((topic, bytes(data), recv_ns))
 
     # -- writer side ------------------------------------------------------------------
     def _run(self) -> None:
@@ -130,7 +135,7 @@ class Recorder:
                 if callable(item):  # a wait_idle marker
                     item()
                     continue
-                self._handle(*item)
+                self._write((item,))
                 backlog = self._q.qsize()
                 if backlog > self.max_backlog:
                     self.max_backlog = backlog
@@ -139,46 +144,61 @@ class Recorder:
             log.error("recorder writer stopped: %s", exc)
 
     def _run_drained(self) -> None:
-        w, drain = self.writer, self._drain
+        w, drain, marks = self.writer, self._drain, self._idle_marks
         assert drain is not None
         try:
             while not self._closed:
+                waiting = []  # wait_idle marks given before this drain: set once it empties the ring
+                while not marks.empty():
+                    waiting.append(marks.get_nowait())
                 items = drain.drain(DRAIN_BATCH)
                 if items:
-                    for item in items:
-                        self._handle(*item)
-                    continue
+                    self._write(items)
                 w.maybe_flush()
-                if self._idle_marks:  # everything that arrived before the marks is written
-                    marks, self._idle_marks = self._idle_marks, []
-                    for m in marks:
-                        m.set()
+                if len(items) == DRAIN_BATCH:  # more is waiting
+                    for m in waiting:
+                        marks.put(m)
+                    continue
+                for m in waiting:
+                    m.set()
                 time.sleep(IDLE_SLEEP_S)
-            for item in drain.drain(10**9):  # what arrived until the subscriber went away
-                self._handle(*item)
+            self._write(drain.drain(10**9))  # what arrived until the subscriber went away
         except BaseException as exc:  # disk full, ...: keep it for close() to raise
             self._error = exc
             log.error("recorder writer stopped: %s", exc)
 
-    def _handle(self, topic: str, data: bytes, recv_ns: int) -> None:
-        if self.validate:
-            mtype = self._types.get(topic, Message)
-            if mtype is Message:
-                try:
-                    mtype = type_for_topic(topic)
-                except MessageError:
-                    mtype = None
-                self._types[topic] = mtype
-            if mtype is None:
+    def _write(self, items: Iterable[tuple[str, bytes, int]]) -> None:
+        """Validate and write ``(topic, payload, recv_ns)`` items: the writer's hot loop.
+
+        Validation is ``check_bytes`` of the topic's type (``from_bytes``'s checks without
+        building the message), whose header (src, seq, stamp) the writer takes as it is."""
+        w = self.writer
+        if not self.validate:
+            for topic, data, recv_ns in items:
+                if not w.write(topic, data, recv_ns):
+                    self._reject(topic, "unreadable", "seq/stamp_ns unreadable", count=False)
+            return
+        append, checks = w.append, self._checks
+        for topic, data, recv_ns in items:
+            check = checks.get(topic, _UNSEEN)
+            if check is _UNSEEN:
+                check = checks[topic] = self._check_for(topic)
+            if check is None:
                 self._reject(topic, "unknown topic", f"no message type for {topic!r}")
-                return
+                continue
             try:
-                mtype.from_bytes(data)
+                src, seq, stamp = check(data)  # type: ignore[operator]
             except MessageError as err:
                 self._reject(topic, err.reason, str(err))
-                return
-        if not self.writer.write(topic, data, recv_ns):
-            self._reject(topic, "unreadable", "seq/stamp_ns unreadable", count=False)
+                continue
+            append(topic, data, recv_ns, src, seq, stamp)
+
+    @staticmethod
+    def _check_for(topic: str) -> Callable[[bytes], tuple[int, int, int]] | None:
+        try:
+            return type_for_topic(topic).check_bytes
+        except MessageError:
+            return None
 
     def _reject(self, topic: str, reason: str, detail: str, count: bool = True) -> None:
         if count:
@@ -213,7 +233,7 @@ class Recorder:
             return True
         done = threading.Event()
         if self._drain is not None:
-            self._idle_marks.append(done)  # set once the writer finds Zenoh's ring empty
+            self._idle_marks.put(done)  # set once the writer next finds Zenoh's ring empty
         else:
             self._q.put(done.set)  # a marker: the writer thread reaches it after what came before
         return done.wait(timeout_s)

@@ -1,6 +1,6 @@
 """MCAP recordings: the writer every recorder uses and the reader metrics, replay and export use.
 
-Layout of a telerobot recording (DESIGN.md §8):
+Layout of a telerobot recording (docs/ARCHITECTURE.md, Recording):
 
 * profile ``""``; one channel per relative topic (``slave/state``, the key expression
   without ``telerobot/<robot>/``), ``message_encoding="msgpack"``, each with a
@@ -8,7 +8,8 @@ Layout of a telerobot recording (DESIGN.md §8):
 * ``log_time`` = receive time at the recorder, ``publish_time`` = the message's
   ``stamp_ns``, ``sequence`` = its ``seq`` (low 32 bits: MCAP's field is uint32);
 * zstd chunks closed when they reach ``chunk_size`` bytes or are ``flush_interval_s`` old,
-  and the file flushed after each chunk, so a killed recorder loses at most about a second;
+  and the file flushed after each chunk, so a killed recorder loses at most about a second
+  (written by :class:`common.mcap_writer.ChunkedWriter`: mcap's Writer's bytes, cheaper);
 * metadata ``telerobot`` at start (scenario, config JSON, versions, git revision, robot,
   started_at) and ``counts`` at close (per-topic messages, ``seq`` gaps, rejected and
   unreadable payloads). A file without ``counts`` and a footer lost its recorder
@@ -37,7 +38,8 @@ import numpy as np
 
 from common.bus import SeqTracker
 from common.errors import MessageError, RecordingError
-from common.messages import Message, type_for_topic
+from common.mcap_writer import ChunkedWriter
+from common.messages import Message, peek_header, type_for_topic
 
 log = logging.getLogger(__name__)
 
@@ -106,8 +108,6 @@ class RecordingWriter:
         flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,  # [s]
         clock=time.monotonic,
     ) -> None:
-        from mcap.writer import CompressionType, Writer
-
         if chunk_size < 1024:
             raise RecordingError(f"chunk_size {chunk_size} B is too small (>= 1024 B)")
         if not flush_interval_s > 0:
@@ -121,17 +121,14 @@ class RecordingWriter:
             self._file = open(self.path, "wb")
         except OSError as exc:
             raise RecordingError(f"cannot create recording {self.path!r}: {exc.strerror or exc}") from None
-        # chunks are closed here (size or age), never by mcap itself, so each is flushed at once
+        # chunks are closed here (size or age), and each is flushed at once
         self.chunk_size = chunk_size
-        self._w = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library="telerobot")
+        self._w = ChunkedWriter(self._file, profile="", library="telerobot")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self.tracker = SeqTracker()
         self.rejected: defaultdict[str, Counter[str]] = defaultdict(Counter)
         self.written = 0
-        self._pending = 0  # messages in the open chunk
-        self._pending_bytes = 0  # [bytes] approximate uncompressed size of the open chunk
         self._chunk_opened = 0.0
         self._closed = False
         meta = {"scenario": "", "robot": "baxter", "config": {}}
@@ -168,31 +165,35 @@ class RecordingWriter:
         if self._closed:
             raise RecordingError(f"recording {self.path!r} is closed")
         try:
-            cid = self._channel(topic)
+            self._channels.get(topic) or self._channel(topic)
         except MessageError:
             self.rejected[topic]["unknown topic"] += 1
             return False
-        peek = self.tracker.add(topic, data)
-        if peek is None:
+        h = peek_header(data)
+        if h is None:
+            self.tracker.unreadable[topic] += 1
             return False
-        seq, stamp = peek
-        if self._pending == 0:
-            self._chunk_opened = self._clock()
-        self._w.add_message(
-            channel_id=cid,
-            log_time=int(log_time_ns),
-            publish_time=int(stamp if publish_time_ns is None else publish_time_ns),
-            data=bytes(data),
-            sequence=seq & 0xFFFFFFFF,
-        )
-        self.written += 1
-        self._pending += 1
-        self._pending_bytes += len(data) + 31  # message record overhead
-        if self._pending_bytes >= self.chunk_size:
-            self.flush()
-        else:
-            self.maybe_flush()
+        src, seq, stamp = h
+        pub_ns = stamp if publish_time_ns is None else int(publish_time_ns)
+        self.append(topic, bytes(data), int(log_time_ns), src, seq, pub_ns)
+        self.maybe_flush()
         return True
+
+    def append(self, topic: str, data: bytes, log_time_ns: int, src: int, seq: int, stamp_ns: int) -> None:
+        """Append a payload whose header the caller has read (the recorder's validation
+        gives it): the hot path, without a second look at the bytes. ``stamp_ns`` is the
+        publish time; the chunk is closed when full, its age is :meth:`maybe_flush`'s."""
+        if self._closed:
+            raise RecordingError(f"recording {self.path!r} is closed")
+        cid = self._channels.get(topic) or self._channel(topic)
+        self.tracker.note(topic, src, seq)
+        w = self._w
+        if not w.pending:
+            self._chunk_opened = self._clock()
+        w.add_message(cid, log_time_ns, data, stamp_ns, seq & 0xFFFFFFFF)
+        self.written += 1
+        if w.pending_bytes >= self.chunk_size:
+            self.flush()
 
     def reject(self, topic: str, reason: str) -> None:
         """Count a payload the caller refused (e.g. failed validation) under ``reason``."""
@@ -200,7 +201,7 @@ class RecordingWriter:
 
     def maybe_flush(self) -> bool:
         """Write the open chunk if it is ``flush_interval_s`` old; call it when idle too."""
-        if self._pending and self._clock() - self._chunk_opened >= self.flush_interval_s:
+        if self._w.pending and self._clock() - self._chunk_opened >= self.flush_interval_s:
             self.flush()
             return True
         return False
@@ -210,8 +211,6 @@ class RecordingWriter:
         if self._closed:
             return
         self._w.flush()  # finishes the chunk in progress and flushes the stream
-        self._pending = 0
-        self._pending_bytes = 0
 
     def add_metadata(self, name: str, data: dict) -> None:
         """A metadata record; non-string values are stored as JSON."""

@@ -490,6 +490,7 @@ class Plan:
     decode: Callable[[Any], Any]  # msgpack bytes -> ``wire`` (msgspec, in C)
     build: Callable[[Any], Any]  # ``wire`` -> the record, or _Refused
     checks: tuple[Check, ...]
+    check: Callable[[Any], Any]  # raises _Refused where ``build`` would, without building (if it can)
     encoders: tuple[tuple[str, Callable[[Any], Any], bool], ...]
 
 
@@ -529,8 +530,9 @@ def compile_record(cls: type[T]) -> type[T]:
         specs=specs,
         wire=wire,
         decode=msgspec.msgpack.Decoder(wire).decode,
-        build=_builder(cls, specs, checks),
+        build=(build := _builder(cls, specs, checks)),
         checks=checks,
+        check=_checker(specs, checks, build),
         encoders=tuple((n, sp.encode, sp.optional) for n, sp in specs),
     )
     return cls
@@ -569,6 +571,26 @@ def _builder(cls: type, specs: tuple[tuple[str, Spec], ...], checks: tuple[Check
         return obj
 
     return build_checked
+
+
+def _checker(specs: tuple[tuple[str, Spec], ...], checks: tuple[Check, ...], build: Callable) -> Callable[[Any], Any]:
+    """``check(w)``: raises _Refused where ``build(w)`` would. Without nested records (whose
+    own checks run as they are built) it skips the build: a third of a decode's cost."""
+    if any(sp.load is not None and not sp.lazy for _, sp in specs):
+        return build
+    wire_ok = tuple(
+        (operator.attrgetter(_raw(n) if sp.lazy else n), sp.wire_ok) for n, sp in specs if sp.wire_ok is not None
+    )
+
+    def check(w: Any) -> None:
+        for get, ok in wire_ok:
+            if not ok(get(w)):
+                raise _Refused
+        for c in checks:
+            if c(w) is not None:
+                raise _Refused
+
+    return check
 
 
 def _plan(cls: type) -> Plan:

@@ -363,6 +363,42 @@ def test_errors_inside_nested_records_and_cross_field_checks():
     assert (ei.value.field, ei.value.reason) == ("data", "wrong shape")
 
 
+def _same_verdict(cls, data: bytes) -> None:
+    """``check_bytes`` (the recorder's validation) says what ``from_bytes`` says of ``data``."""
+    try:
+        msg = cls.from_bytes(data)
+    except MessageError as exc:
+        with pytest.raises(MessageError) as got:
+            cls.check_bytes(data)
+        assert (got.value.message_type, got.value.field, str(got.value)) == (exc.message_type, exc.field, str(exc))
+        return
+    assert cls.check_bytes(data) == (msg.src, msg.seq, msg.stamp_ns)
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+def test_check_bytes_accepts_and_refuses_what_from_bytes_does(cls, no_disagreement):
+    valid = valid_dicts(cls).map(lambda d: msgpack.packb(d, use_bin_type=True))
+
+    @settings(max_examples=150, **SETTINGS)
+    @given(st.one_of(valid, garbage(cls)))
+    def check(data):
+        _same_verdict(cls, data)
+
+    check()
+
+
+def test_check_bytes_runs_the_cross_field_and_nested_checks():
+    rho = {**M.SlaveState().to_dict(), "rho_paper": [0.1] * 3}  # an optional vector's length (wire_ok)
+    s = M.Superpixels(centroids=np.zeros((2, 3)), sizes=np.array([1, 2]), labels=np.array([0])).to_dict()
+    w = M.WorldState(obstacles=(M.Obstacle(size=np.array([0.1, 0, 0])),)).to_dict()
+    w["obstacles"][0]["quat"] = [0.0] * 4  # a nested record's own check
+    for cls, d in ((M.SlaveState, rho), (M.Superpixels, s), (M.WorldState, w)):
+        data = msgpack.packb(d, use_bin_type=True)
+        with pytest.raises(MessageError):
+            cls.check_bytes(data)
+        _same_verdict(cls, data)
+
+
 def test_integer_arrays_beyond_int64_are_out_of_range():
     """Once an OverflowError from numpy escaped here: a crash on a receive path."""
     for field in ("sizes", "labels"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -243,3 +244,105 @@ def test_raw_from_a_start_time_reads_from_its_chunk(tmp_path):
     assert part._chunks == [] and list(part.raw(start_ns=1_000_000_000)) == [
         m for m in part.raw() if m[1] >= 1_000_000_000
     ]
+
+
+def _writer_calls(seed: int) -> list[tuple]:
+    """A random session of writer calls: schemas and channels appearing over time (one
+    never used), messages out of log-time order, empty and full chunks, metadata between."""
+    import random
+
+    rng = random.Random(seed)
+    calls: list[tuple] = [("schema", "telerobot.A", b"{}"), ("channel", "a", 1, {"type": "A"})]
+    channels = 1
+    for i in range(3000):
+        r = rng.random()
+        if r < 0.004:
+            calls.append(("flush",))
+        elif r < 0.006:
+            calls.append(("metadata", f"m{i}", {"k": str(i), "empty": ""}))
+        elif r < 0.008 and channels < 6:
+            calls.append(("schema", f"telerobot.S{i}", b'{"type": "object"}'))
+            channels += 1
+            calls.append(("channel", f"t/{i}", channels, {}))
+        else:
+            data = rng.randbytes(rng.choice([0, 1, 40, 800, 5000]))
+            calls.append(
+                (
+                    "message",
+                    rng.randint(1, channels),
+                    rng.randint(0, 2**62),
+                    data,
+                    rng.randint(0, 2**62),
+                    rng.randint(0, 2**32 - 1),
+                )
+            )
+    calls += [("flush",), ("flush",), ("schema", "telerobot.Late", b""), ("channel", "unused", channels + 1, {})]
+    return calls
+
+
+def _replay(w, calls: list[tuple]) -> None:
+    for c in calls:
+        if c[0] == "schema":
+            w.register_schema(name=c[1], encoding="jsonschema", data=c[2])
+        elif c[0] == "channel":
+            w.register_channel(topic=c[1], message_encoding="msgpack", schema_id=c[2], metadata=c[3])
+        elif c[0] == "message":
+            w.add_message(channel_id=c[1], log_time=c[2], data=c[3], publish_time=c[4], sequence=c[5])
+        elif c[0] == "metadata":
+            w.add_metadata(c[1], c[2])
+        else:
+            w.flush()
+    w.finish()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_chunked_writer_writes_the_bytes_mcaps_writer_writes(seed):
+    """The recorder's writer against the mcap library's for the same calls: the same file
+    (chunks, message and chunk indexes, statistics, summary, CRCs), byte for byte."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from common.mcap_writer import ChunkedWriter
+
+    calls = _writer_calls(seed)
+    ref = io.BytesIO()
+    w = Writer(ref, chunk_size=1 << 62, compression=CompressionType.ZSTD)  # chunks closed by flush() only
+    w.start(profile="", library="telerobot")
+    _replay(w, calls)
+    ours = io.BytesIO()
+    _replay(ChunkedWriter(ours, profile="", library="telerobot"), calls)
+    assert ours.getvalue() == ref.getvalue()
+
+
+def test_recording_reads_back_exactly_through_the_indexed_reader(tmp_path):
+    """Every message's bytes, log_time, publish_time and sequence as given, through the
+    standard summary-indexed reader; statistics and message indexes agree with them."""
+    from mcap.records import MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    p = tmp_path / "r.mcap"
+    sent = []
+    with RecordingWriter(p, metadata={}, chunk_size=16 * 1024) as w:
+        for i in range(1, 3001):
+            topic = "slave/state" if i % 3 else "master/command"
+            msg = (SlaveState(t=i * 1e-3) if i % 3 else MasterCommand()).stamped(i + 2**32, 5 * i)
+            data = dataclasses.replace(msg, src=7).to_bytes()
+            log = 10**18 + 1000 * i - (500 if i % 7 == 0 else 0)  # not monotonic
+            assert w.write(topic, data, log)
+            sent.append((topic, data, log, 5 * i, (i + 2**32) & 0xFFFFFFFF))
+    with open(p, "rb") as f:
+        reader = make_reader(f)
+        got = [
+            (c.topic, bytes(m.data), m.log_time, m.publish_time, m.sequence)
+            for _, c, m in reader.iter_messages(log_time_order=False)
+        ]
+        stats = reader.get_summary().statistics
+    assert got == sent
+    assert stats.message_count == 3000 and sorted(stats.channel_message_counts.values()) == [1000, 2000]
+    assert (stats.message_start_time, stats.message_end_time) == (min(s[2] for s in sent), max(s[2] for s in sent))
+    with open(p, "rb") as f:
+        indexed = [
+            t for r in StreamReader(f, validate_crcs=True).records if isinstance(r, MessageIndex) for t, _ in r.records
+        ]
+    assert sorted(indexed) == sorted(s[2] for s in sent)

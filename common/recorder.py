@@ -332,6 +332,27 @@ def bench_mcap_write(n_messages: int = 50_000) -> dict:
     return {"messages": n_messages, "wall_s": wall, "msgs_per_s": n_messages / wall}
 
 
+def bench_recording_write(n_messages: int = 50_000) -> dict:
+    """The recorder's own writer (:class:`RecordingWriter` without validation: seq
+    tracking, channels, :class:`common.mcap_writer.ChunkedWriter`) on the same messages
+    as :func:`bench_mcap_write`, into a file."""
+    import tempfile
+
+    from common.messages import peek_header
+
+    msgs = bench_messages(n_messages)
+    headers = [peek_header(m) or (0, 0, 0) for m in msgs]
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        w = RecordingWriter(os.path.join(tmp, "w.mcap"), metadata={"versions": {}, "git_revision": "bench"})
+        append = w.append
+        for i, (data, (src, seq, stamp)) in enumerate(zip(msgs, headers, strict=True), 1):
+            append("slave/state", data, i, src, seq, stamp)
+        w.close()
+        wall = time.perf_counter() - t0
+    return {"messages": n_messages, "wall_s": wall, "msgs_per_s": n_messages / wall}
+
+
 def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict:
     """Sustained recording throughput over a real Zenoh loopback link.
 
@@ -339,8 +360,10 @@ def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict
     fast as it can to this process's recorder (opened as `telerobot record` opens it);
     throughput is what the recorder wrote (validated, every one: ``lost`` must be 0)
     divided by the time from its first write to its last. The publisher's own rate is
-    reported too: a recorder that keeps up with it is limited by it. Uses a private port
-    and robot name: nothing else is disturbed.
+    reported too: a recorder that keeps up with it is limited by it; and the writer
+    thread's CPU time per message (``cpu_us_per_msg``), which neighbours on a shared
+    host disturb less than the wall clock. Uses a private port and robot name: nothing
+    else is disturbed.
     """
     import subprocess
     import sys
@@ -364,16 +387,19 @@ def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict
             text=True,
         )
         counts = rec.writer.tracker.counts
+        assert rec._thread is not None and rec._thread.ident is not None
+        cpu_clock = time.pthread_getcpuclockid(rec._thread.ident)
         first = end = None
+        n0 = cpu0 = cpu1 = 0.0
         try:
             deadline = time.monotonic() + timeout_s
             while counts["slave/state"] < n_messages and time.monotonic() < deadline:
                 if proc.poll() is not None and proc.returncode != 0:
                     raise RecordingError(f"bench publisher failed: {proc.communicate()[1][-500:]}")
                 if first is None and counts["slave/state"]:
-                    first = time.monotonic_ns()
+                    first, n0, cpu0 = time.monotonic_ns(), counts["slave/state"], time.clock_gettime(cpu_clock)
                 time.sleep(0.0005 if first is None else 0.005)
-            end = time.monotonic_ns()
+            end, cpu1 = time.monotonic_ns(), time.clock_gettime(cpu_clock)
             out, _ = proc.communicate(timeout=30)
         finally:
             if proc.poll() is None:
@@ -391,12 +417,8 @@ def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict
         "wall_s": wall,
         "msgs_per_s": got / wall if wall > 0 else 0.0,
         "publish_msgs_per_s": sent_rate,
+        "cpu_us_per_msg": (cpu1 - cpu0) / (got - n0) * 1e6 if got > n0 else float("nan"),
     }
-
-
-def bench_record_msgs_per_s(n_messages: int = 100_000) -> float:
-    """`telerobot bench` figure: sustained messages/s through Zenoh into the recorder."""
-    return float(bench_record(n_messages)["msgs_per_s"])
 
 
 def _bench_publish(endpoint: str, robot: str, n: int) -> int:

@@ -37,11 +37,16 @@ def bench_networks(repeats: int = 300) -> dict:
 
 
 def bench_mcap() -> dict:
-    """The mcap writer alone on the recorder's messages (next to ``record_msgs_per_s``: the
-    recorder's own cost is their ratio, >= 0.4 the target)."""
-    from common.recorder import bench_mcap_write
+    """The mcap library's writer alone on the recorder's messages (next to
+    ``record_msgs_per_s``: the recorder's own cost is their ratio, >= 0.4 the target), and
+    the recorder's own writer on the same messages (``recording_write_msgs_per_s``:
+    common/mcap_writer.py, the same bytes)."""
+    from common.recorder import bench_mcap_write, bench_recording_write
 
-    return {"mcap_write_msgs_per_s": bench_mcap_write()["msgs_per_s"]}
+    return {
+        "mcap_write_msgs_per_s": bench_mcap_write()["msgs_per_s"],
+        "recording_write_msgs_per_s": bench_recording_write()["msgs_per_s"],
+    }
 
 
 def bench_receive(seconds: float = 3.0, flood_hz: float = 2000.0, rounds: int = 2) -> dict:
@@ -189,9 +194,23 @@ def perception_scaling() -> list[dict]:
 
 
 def bench_record() -> dict:
-    from common.recorder import bench_record_msgs_per_s
+    """Sustained messages/s from Zenoh into MCAP (common.recorder.bench_record), the bench
+    publisher's own rate (a recorder that keeps up is limited by it) and the writer
+    thread's CPU time per message [µs]."""
+    from common.recorder import bench_record as run_record
 
-    return {"record_msgs_per_s": bench_record_msgs_per_s()}
+    r = run_record()
+    return {
+        "record_msgs_per_s": r["msgs_per_s"],
+        "record_publish_msgs_per_s": r["publish_msgs_per_s"],
+        "record_cpu_us_per_msg": r["cpu_us_per_msg"],
+    }
+
+
+def recorder_scaling() -> list[dict]:
+    from telerobot.analysis.record_scaling import scaling
+
+    return scaling()
 
 
 def bench_codec(repeats: int = 20_000) -> dict:
@@ -278,6 +297,7 @@ def bench_sim() -> dict:
 # where they mean the same (obstacles, depth, robots).
 SCALING: dict[str, Callable[[], list[dict]]] = {
     "perception": perception_scaling,  # the frame against 1, 4, 16 obstacles x QVGA, VGA depth
+    "recorder": recorder_scaling,  # 1 and 4 robots' sessions through one router, a recorder each
 }
 
 
@@ -309,4 +329,7 @@ def run(names: list[str] | None = None, progress: Callable[[str], None] | None =
     if "slave_tick_us" in out and "memory_floor_us" in out:
         # issue 18's target is <= 1.1: judge the ratio, the floor moves with the neighbours
         out["slave_tick_floor_ratio"] = out["slave_tick_us"] / out["memory_floor_us"]
+    if "record_msgs_per_s" in out and "mcap_write_msgs_per_s" in out:
+        # issue 18's target is >= 0.4: the recorder against the mcap library's writer alone
+        out["record_mcap_ratio"] = out["record_msgs_per_s"] / out["mcap_write_msgs_per_s"]
     return out

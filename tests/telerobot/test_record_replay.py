@@ -280,6 +280,25 @@ def test_10x_load_zero_gaps(tmp_path, net):
     assert counts.get("rejected") == {}
 
 
+def test_recorder_scaling_row_through_a_router():
+    """A row of the scaling table (`telerobot bench --only scaling`): two robots' sessions
+    through a real `telerobot router`, a `telerobot record` each: the offered rate is two
+    robots' worth, every message of the topics that are never dropped is recorded, the
+    figures are measured (CPU, lag) and consistent."""
+    from telerobot.analysis.record_scaling import ROBOT_RATES_HZ, scaling_row
+
+    row = scaling_row(2, seconds=2.0)
+    assert (row["component"], row["robots"], row["recorders"]) == ("recorder", 2, 2)
+    per_robot = sum(ROBOT_RATES_HZ.values())
+    assert 1.6 * per_robot < row["offered_msgs_per_s"] < 2.2 * per_robot
+    assert row["lost"] >= 0 and row["lost_kept_topics"] == 0
+    assert row["recorded_msgs_per_s"] == pytest.approx(
+        row["offered_msgs_per_s"] - row["lost"] / row["stream_s"], rel=1e-9
+    )
+    assert 0 < row["recorder_cpu_pct_each"] <= row["recorder_cpu_pct_total"] and row["router_cpu_pct"] > 0
+    assert 0 <= row["record_lag_p50_ms"] <= row["record_lag_p99_ms"]
+
+
 def test_replay_republishes_in_order_with_timing(tmp_path, net):
     from common.messages import MasterCommand, SlaveState
     from common.recording import RecordingWriter

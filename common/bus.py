@@ -109,7 +109,8 @@ class SeqTracker:
     untracked: int = 0
 
     def __post_init__(self) -> None:
-        self._last: dict[tuple[str, int], int] = {}
+        self._last: dict[str, dict[int, int]] = {}  # topic -> src -> last seq (no tuple per message)
+        self._followed = 0  # (topic, src) pairs in _last
 
     def add(self, topic: str, data: bytes) -> tuple[int, int] | None:
         """(seq, stamp_ns) of the payload after counting it, or None if unreadable."""
@@ -124,22 +125,25 @@ class SeqTracker:
     def note(self, topic: str, src: int, seq: int) -> None:
         """Count one message whose header was read already (the recorder's validation)."""
         self.counts[topic] += 1
-        key = (topic, src)
-        last = self._last.get(key)
+        pubs = self._last.get(topic)
+        if pubs is None:
+            pubs = self._last[topic] = {}
+        last = pubs.get(src)
         if last is not None and seq == last + 1:  # the common case first
-            self._last[key] = seq
+            pubs[src] = seq
             return
         if last is None:
-            if len(self._last) >= self.max_publishers:
+            if self._followed >= self.max_publishers:
                 self.untracked += 1
                 return
+            self._followed += 1
             self.publishers[topic] += 1
         elif seq > last + 1 + self.max_gap:
             self.jumps[topic] += 1
         elif seq > last + 1:
             self.gaps[topic] += seq - last - 1
         if last is None or seq > last:
-            self._last[key] = seq
+            pubs[src] = seq
 
 
 class Bus(ABC):

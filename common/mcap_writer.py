@@ -9,9 +9,9 @@ header, kept with its payload in a list until the chunk is closed, and the chunk
 message indexes are packed in one call per channel. Every other record (header, schemas,
 channels, chunk, chunk index, statistics, metadata, summary offsets, footer) is written
 by mcap's own record classes, in the order mcap's Writer writes them, so that for the
-same calls the file is byte for byte the one mcap's Writer makes (zstd chunks, every
-index, repeated schemas and channels, statistics, summary offsets, CRCs on chunks and the
-summary; ``tests/common/test_recording.py`` compares them).
+same calls and zstd level the file is byte for byte the one mcap's Writer makes (zstd
+chunks, every index, repeated schemas and channels, statistics, summary offsets, CRCs on
+chunks and the summary; ``tests/common/test_recording.py`` compares them).
 
 Chunks close only at :meth:`ChunkedWriter.flush` (the caller decides on size and age);
 like mcap's ``Writer(chunk_size=...)`` with a size it never reaches. One thread writes.
@@ -42,6 +42,10 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
+# zstd level 1, not mcap's 3: the same ratio on recorded sessions (1.9 and 2.2 on a demo
+# and an experiment's recording) at 1.5x the speed (~380 vs 250 MB/s: 2.2 vs 3.4 µs per
+# slave/state); docs/decisions.md, Recording and replay
+ZSTD_LEVEL = 1
 _MESSAGE = struct.Struct("<BQHIQQ").pack  # opcode, record length, channel, sequence, log_time, publish_time
 _MESSAGE_HEAD = 1 + 8 + 2 + 4 + 8 + 8  # [bytes] a message record before its data
 _MESSAGE_OP = int(Opcode.MESSAGE)
@@ -58,10 +62,12 @@ class ChunkedWriter:
     """Writes an MCAP file to ``stream`` (a new, empty binary stream): :meth:`add_message`,
     :meth:`flush` to close a chunk, :meth:`finish` for the summary. Not thread-safe."""
 
-    def __init__(self, stream: IO[bytes], *, profile: str = "", library: str = "") -> None:
+    def __init__(
+        self, stream: IO[bytes], *, profile: str = "", library: str = "", zstd_level: int = ZSTD_LEVEL
+    ) -> None:
         self._stream = stream
         self._pos = 0  # [bytes] written to the stream (its tell() for a new file)
-        self._zstd = zstandard.ZstdCompressor(level=3)  # mcap's zstandard.compress(data): level 3
+        self._zstd = zstandard.ZstdCompressor(level=zstd_level)
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []

@@ -311,7 +311,7 @@ def test_chunked_writer_writes_the_bytes_mcaps_writer_writes(seed):
     w.start(profile="", library="telerobot")
     _replay(w, calls)
     ours = io.BytesIO()
-    _replay(ChunkedWriter(ours, profile="", library="telerobot"), calls)
+    _replay(ChunkedWriter(ours, profile="", library="telerobot", zstd_level=3), calls)  # mcap's level
     assert ours.getvalue() == ref.getvalue()
 
 

@@ -6,7 +6,12 @@ thread drains them in batches, validates each payload against its topic's type a
 writes it, so no Python runs on Zenoh's threads and a slow disk or a burst never blocks
 the transport. Elsewhere (in-process, tests) transport callbacks enqueue ``(topic, bytes,
 recv_ns)`` for the same writer thread. ``log_time`` is the receive time at the recorder
-(when the writer drained it, over Zenoh). ``seq`` gaps are counted per publisher (src).
+(over Zenoh the arrival stamp of its session). ``seq`` gaps are counted per publisher (src).
+
+Per message the writer does what the file needs and no more (docs/decisions.md,
+Recording and replay): ``Message.check_bytes`` (the decoder's checks without building the
+message) gives the header the seq tracking and the MCAP record take, and
+:class:`common.mcap_writer.ChunkedWriter` packs the record in one call.
 
 A payload that fails validation is not written to its channel: it is counted as
 rejected (per topic and reason, in the ``counts`` metadata) and reported once per
@@ -32,11 +37,10 @@ log = logging.getLogger(__name__)
 
 EVENT_TOPIC = "recorder/event"
 _STOP = object()
-_UNSEEN = object()
 DRAIN_BATCH = 1024  # samples taken from Zenoh's ring per writer cycle
 # [s] the writer's nap once it has emptied the ring: log_time is stamped on arrival, so
-# only the ring (TAP_CAPACITY, 10 s at 100 k msg/s) waits; a shorter nap costs CPU on
-# every recorder (0.5 ms: 22 % of a core at one robot's 1.2 k msg/s, 5 ms: see bench)
+# only the ring waits (TAP_CAPACITY: 10 s at 100 k msg/s); a shorter nap costs every
+# recorder CPU (idle, loaded host: 6.4 % of a core at 0.5 ms, 1.8 % at 5 ms)
 IDLE_SLEEP_S = 0.005
 
 
@@ -180,14 +184,15 @@ class Recorder:
             return
         append, checks = w.append, self._checks
         for topic, data, recv_ns in items:
-            check = checks.get(topic, _UNSEEN)
-            if check is _UNSEEN:
-                check = checks[topic] = self._check_for(topic)
+            check = checks.get(topic)
             if check is None:
-                self._reject(topic, "unknown topic", f"no message type for {topic!r}")
-                continue
+                if topic not in checks:
+                    check = checks[topic] = self._check_for(topic)
+                if check is None:
+                    self._reject(topic, "unknown topic", f"no message type for {topic!r}")
+                    continue
             try:
-                src, seq, stamp = check(data)  # type: ignore[operator]
+                src, seq, stamp = check(data)
             except MessageError as err:
                 self._reject(topic, err.reason, str(err))
                 continue

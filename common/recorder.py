@@ -6,7 +6,12 @@ thread drains them in batches, validates each payload against its topic's type a
 writes it, so no Python runs on Zenoh's threads and a slow disk or a burst never blocks
 the transport. Elsewhere (in-process, tests) transport callbacks enqueue ``(topic, bytes,
 recv_ns)`` for the same writer thread. ``log_time`` is the receive time at the recorder
-(when the writer drained it, over Zenoh). ``seq`` gaps are counted per publisher (src).
+(over Zenoh the arrival stamp of its session). ``seq`` gaps are counted per publisher (src).
+
+Per message the writer does what the file needs and no more (docs/decisions.md,
+Recording and replay): ``Message.check_bytes`` (the decoder's checks without building the
+message) gives the header the seq tracking and the MCAP record take, and
+:class:`common.mcap_writer.ChunkedWriter` packs the record in one call.
 
 A payload that fails validation is not written to its channel: it is counted as
 rejected (per topic and reason, in the ``counts`` metadata) and reported once per
@@ -21,10 +26,11 @@ import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable, Iterable
 
 from common.bus import Bus
 from common.errors import MessageError, RecordingError
-from common.messages import Event, Message, type_for_topic
+from common.messages import Event, type_for_topic
 from common.recording import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S, RecordingWriter
 
 log = logging.getLogger(__name__)
@@ -32,7 +38,10 @@ log = logging.getLogger(__name__)
 EVENT_TOPIC = "recorder/event"
 _STOP = object()
 DRAIN_BATCH = 1024  # samples taken from Zenoh's ring per writer cycle
-IDLE_SLEEP_S = 0.0005  # [s] writer's nap when the ring is empty (at 100 k msg/s: 50 samples wait)
+# [s] the writer's nap once it has emptied the ring: log_time is stamped on arrival, so
+# only the ring waits (TAP_CAPACITY: 10 s at 100 k msg/s); a shorter nap costs every
+# recorder CPU (idle, loaded host: 6.4 % of a core at 0.5 ms, 1.8 % at 5 ms)
+IDLE_SLEEP_S = 0.005
 
 
 class Recorder:
@@ -64,7 +73,7 @@ class Recorder:
         meta = {"robot": getattr(bus, "robot", "baxter"), "topics": pattern}
         meta.update(metadata or {})
         self.writer = RecordingWriter(path, metadata=meta, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
-        self._types: dict[str, type[Message] | None] = {}
+        self._checks: dict[str, Callable[[bytes], tuple[int, int, int]] | None] = {}  # None: unknown topic
         self._event_pub = bus.publisher(EVENT_TOPIC) if publish_events else None
         self._reported: dict[tuple[str, str], float] = {}
         self.rejected: Counter[str] = Counter()  # per reason, all topics
@@ -78,7 +87,7 @@ class Recorder:
         self._max_queue = max_queue
         self._thread: threading.Thread | None = None
         self._drain = None
-        self._idle_marks: list[threading.Event] = []
+        self._idle_marks: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
         self._token = None
         try:  # presence: a recorder is up (not a writer role: any number may run)
             from common.presence import NodeToken
@@ -107,12 +116,12 @@ class Recorder:
         if not self._threaded:
             with self._lock:
                 if not self._closed:
-                    self._handle(topic, data, recv_ns)
+                    self._write(((topic, bytes(data), recv_ns),))
             return
         if self._q.qsize() >= self._max_queue:
             self.dropped += 1
             return
-        self._q.put((topic, data, recv_ns))
+        self._q.put((topic, bytes(data), recv_ns))
 
     # -- writer side ------------------------------------------------------------------
     def _run(self) -> None:
@@ -130,7 +139,7 @@ class Recorder:
                 if callable(item):  # a wait_idle marker
                     item()
                     continue
-                self._handle(*item)
+                self._write((item,))
                 backlog = self._q.qsize()
                 if backlog > self.max_backlog:
                     self.max_backlog = backlog
@@ -139,46 +148,62 @@ class Recorder:
             log.error("recorder writer stopped: %s", exc)
 
     def _run_drained(self) -> None:
-        w, drain = self.writer, self._drain
+        w, drain, marks = self.writer, self._drain, self._idle_marks
         assert drain is not None
         try:
             while not self._closed:
+                waiting = []  # wait_idle marks given before this drain: set once it empties the ring
+                while not marks.empty():
+                    waiting.append(marks.get_nowait())
                 items = drain.drain(DRAIN_BATCH)
                 if items:
-                    for item in items:
-                        self._handle(*item)
-                    continue
+                    self._write(items)
                 w.maybe_flush()
-                if self._idle_marks:  # everything that arrived before the marks is written
-                    marks, self._idle_marks = self._idle_marks, []
-                    for m in marks:
-                        m.set()
+                if len(items) == DRAIN_BATCH:  # more is waiting
+                    for m in waiting:
+                        marks.put(m)
+                    continue
+                for m in waiting:
+                    m.set()
                 time.sleep(IDLE_SLEEP_S)
-            for item in drain.drain(10**9):  # what arrived until the subscriber went away
-                self._handle(*item)
+            self._write(drain.drain(10**9))  # what arrived until the subscriber went away
         except BaseException as exc:  # disk full, ...: keep it for close() to raise
             self._error = exc
             log.error("recorder writer stopped: %s", exc)
 
-    def _handle(self, topic: str, data: bytes, recv_ns: int) -> None:
-        if self.validate:
-            mtype = self._types.get(topic, Message)
-            if mtype is Message:
-                try:
-                    mtype = type_for_topic(topic)
-                except MessageError:
-                    mtype = None
-                self._types[topic] = mtype
-            if mtype is None:
-                self._reject(topic, "unknown topic", f"no message type for {topic!r}")
-                return
+    def _write(self, items: Iterable[tuple[str, bytes, int]]) -> None:
+        """Validate and write ``(topic, payload, recv_ns)`` items: the writer's hot loop.
+
+        Validation is ``check_bytes`` of the topic's type (``from_bytes``'s checks without
+        building the message), whose header (src, seq, stamp) the writer takes as it is."""
+        w = self.writer
+        if not self.validate:
+            for topic, data, recv_ns in items:
+                if not w.write(topic, data, recv_ns):
+                    self._reject(topic, "unreadable", "seq/stamp_ns unreadable", count=False)
+            return
+        append, checks = w.append, self._checks
+        for topic, data, recv_ns in items:
+            check = checks.get(topic)
+            if check is None:
+                if topic not in checks:
+                    check = checks[topic] = self._check_for(topic)
+                if check is None:
+                    self._reject(topic, "unknown topic", f"no message type for {topic!r}")
+                    continue
             try:
-                mtype.from_bytes(data)
+                src, seq, stamp = check(data)
             except MessageError as err:
                 self._reject(topic, err.reason, str(err))
-                return
-        if not self.writer.write(topic, data, recv_ns):
-            self._reject(topic, "unreadable", "seq/stamp_ns unreadable", count=False)
+                continue
+            append(topic, data, recv_ns, src, seq, stamp)
+
+    @staticmethod
+    def _check_for(topic: str) -> Callable[[bytes], tuple[int, int, int]] | None:
+        try:
+            return type_for_topic(topic).check_bytes
+        except MessageError:
+            return None
 
     def _reject(self, topic: str, reason: str, detail: str, count: bool = True) -> None:
         if count:
@@ -213,7 +238,7 @@ class Recorder:
             return True
         done = threading.Event()
         if self._drain is not None:
-            self._idle_marks.append(done)  # set once the writer finds Zenoh's ring empty
+            self._idle_marks.put(done)  # set once the writer next finds Zenoh's ring empty
         else:
             self._q.put(done.set)  # a marker: the writer thread reaches it after what came before
         return done.wait(timeout_s)
@@ -312,6 +337,27 @@ def bench_mcap_write(n_messages: int = 50_000) -> dict:
     return {"messages": n_messages, "wall_s": wall, "msgs_per_s": n_messages / wall}
 
 
+def bench_recording_write(n_messages: int = 50_000) -> dict:
+    """The recorder's own writer (:class:`RecordingWriter` without validation: seq
+    tracking, channels, :class:`common.mcap_writer.ChunkedWriter`) on the same messages
+    as :func:`bench_mcap_write`, into a file."""
+    import tempfile
+
+    from common.messages import peek_header
+
+    msgs = bench_messages(n_messages)
+    headers = [peek_header(m) or (0, 0, 0) for m in msgs]
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        w = RecordingWriter(os.path.join(tmp, "w.mcap"), metadata={"versions": {}, "git_revision": "bench"})
+        append = w.append
+        for i, (data, (src, seq, stamp)) in enumerate(zip(msgs, headers, strict=True), 1):
+            append("slave/state", data, i, src, seq, stamp)
+        w.close()
+        wall = time.perf_counter() - t0
+    return {"messages": n_messages, "wall_s": wall, "msgs_per_s": n_messages / wall}
+
+
 def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict:
     """Sustained recording throughput over a real Zenoh loopback link.
 
@@ -319,8 +365,10 @@ def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict
     fast as it can to this process's recorder (opened as `telerobot record` opens it);
     throughput is what the recorder wrote (validated, every one: ``lost`` must be 0)
     divided by the time from its first write to its last. The publisher's own rate is
-    reported too: a recorder that keeps up with it is limited by it. Uses a private port
-    and robot name: nothing else is disturbed.
+    reported too: a recorder that keeps up with it is limited by it; and the writer
+    thread's CPU time per message (``cpu_us_per_msg``), which neighbours on a shared
+    host disturb less than the wall clock. Uses a private port and robot name: nothing
+    else is disturbed.
     """
     import subprocess
     import sys
@@ -344,16 +392,19 @@ def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict
             text=True,
         )
         counts = rec.writer.tracker.counts
+        assert rec._thread is not None and rec._thread.ident is not None
+        cpu_clock = time.pthread_getcpuclockid(rec._thread.ident)
         first = end = None
+        n0 = cpu0 = cpu1 = 0.0
         try:
             deadline = time.monotonic() + timeout_s
             while counts["slave/state"] < n_messages and time.monotonic() < deadline:
                 if proc.poll() is not None and proc.returncode != 0:
                     raise RecordingError(f"bench publisher failed: {proc.communicate()[1][-500:]}")
                 if first is None and counts["slave/state"]:
-                    first = time.monotonic_ns()
+                    first, n0, cpu0 = time.monotonic_ns(), counts["slave/state"], time.clock_gettime(cpu_clock)
                 time.sleep(0.0005 if first is None else 0.005)
-            end = time.monotonic_ns()
+            end, cpu1 = time.monotonic_ns(), time.clock_gettime(cpu_clock)
             out, _ = proc.communicate(timeout=30)
         finally:
             if proc.poll() is None:
@@ -371,12 +422,8 @@ def bench_record(n_messages: int = 100_000, *, timeout_s: float = 120.0) -> dict
         "wall_s": wall,
         "msgs_per_s": got / wall if wall > 0 else 0.0,
         "publish_msgs_per_s": sent_rate,
+        "cpu_us_per_msg": (cpu1 - cpu0) / (got - n0) * 1e6 if got > n0 else float("nan"),
     }
-
-
-def bench_record_msgs_per_s(n_messages: int = 100_000) -> float:
-    """`telerobot bench` figure: sustained messages/s through Zenoh into the recorder."""
-    return float(bench_record(n_messages)["msgs_per_s"])
 
 
 def _bench_publish(endpoint: str, robot: str, n: int) -> int:

@@ -251,6 +251,37 @@ def _seg4(s0, s1, s2, s3, z, c, h, m, u):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
+def _seg8(s0, s1, s2, s3, s4, s5, s6, s7, z, c, h, m, u):
+    """Two groups of four (``_seg4``'s) in one pass: u gets the first group's sum, then
+    the second's, exactly as two passes would add them (the same roundings in the same
+    order: the result is bit for bit that of two ``_seg4`` calls), with half the traffic
+    on u and z. Eight streams still vectorise; sixteen did not (too many aliasing checks
+    for LLVM: 4x slower)."""
+    c0, c1, c2, c3, c4, c5, c6, c7 = c[m], c[m + 1], c[m + 2], c[m + 3], c[m + 4], c[m + 5], c[m + 6], c[m + 7]
+    h0, h1, h2, h3, h4, h5, h6, h7 = h[m], h[m + 1], h[m + 2], h[m + 3], h[m + 4], h[m + 5], h[m + 6], h[m + 7]
+    for k in range(z.shape[0]):
+        zk = z[k]
+        w0 = s0[k]
+        w1 = s1[k]
+        w2 = s2[k]
+        w3 = s3[k]
+        w4 = s4[k]
+        w5 = s5[k]
+        w6 = s6[k]
+        w7 = s7[k]
+        a = u[k] + ((c0 * w0 + c1 * w1) + (c2 * w2 + c3 * w3))
+        u[k] = a + ((c4 * w4 + c5 * w5) + (c6 * w6 + c7 * w7))
+        s0[k] = w0 + h0 * zk
+        s1[k] = w1 + h1 * zk
+        s2[k] = w2 + h2 * zk
+        s3[k] = w3 + h3 * zk
+        s4[k] = w4 + h4 * zk
+        s5[k] = w5 + h5 * zk
+        s6[k] = w6 + h6 * zk
+        s7[k] = w7 + h7 * zk
+
+
+@njit(cache=True, fastmath=False, nogil=True)
 def _seg1(s0, z, c0, h0, u):
     for k in range(z.shape[0]):
         w0 = s0[k]
@@ -260,10 +291,29 @@ def _seg1(s0, z, c0, h0, u):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _stream(row, offs, c, h, z, u):
-    """All segments of one row that multiply the same Z, four at a time."""
+    """All segments of one row that multiply the same Z, in groups of four (eight per
+    pass where two groups follow), then one at a time: u's sum is the same for any n."""
     l = z.shape[0]
     cnt = offs.shape[0]
+    o = offs
     m = 0
+    while m + 8 <= cnt:
+        _seg8(
+            row[o[m] : o[m] + l],
+            row[o[m + 1] : o[m + 1] + l],
+            row[o[m + 2] : o[m + 2] + l],
+            row[o[m + 3] : o[m + 3] + l],
+            row[o[m + 4] : o[m + 4] + l],
+            row[o[m + 5] : o[m + 5] + l],
+            row[o[m + 6] : o[m + 6] + l],
+            row[o[m + 7] : o[m + 7] + l],
+            z,
+            c,
+            h,
+            m,
+            u,
+        )
+        m += 8
     while m + 4 <= cnt:
         o0, o1, o2, o3 = offs[m], offs[m + 1], offs[m + 2], offs[m + 3]
         _seg4(row[o0 : o0 + l], row[o1 : o1 + l], row[o2 : o2 + l], row[o3 : o3 + l], z, c, h, m, u)
@@ -275,27 +325,35 @@ def _stream(row, offs, c, h, z, u):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _fold_add(a, b):
-    for k in range(a.shape[0]):
-        a[k] = a[k] + b[k]
-
-
-@njit(cache=True, fastmath=False, nogil=True)
 def _dot(u, z, t):
-    """u . z in float64 by pairwise folding in scratch t (float64, len >= len(z)):
-    t <- u z element-wise, then t[:h] += t[h:2h] until 16 remain, odd ends peeled into a
-    scalar. A fixed order (deterministic) made of element-wise loops, which vectorise
-    without fastmath where a running sum would not."""
+    """u . z in float64 by pairwise folding in scratch t (float64, len >= len(z)//2):
+    t <- the products u z element-wise, then t[:h] += t[h:2h] until 16 remain, odd ends
+    peeled into a scalar. A fixed order (deterministic) made of element-wise loops, which
+    vectorise without fastmath where a running sum would not. The products go straight
+    into the first fold (t[k] = p_k + p_{k+h}: the same sums, one pass fewer), and each
+    fold is a loop here, not a call (a call per fold cost more than the small folds)."""
     m = z.shape[0]
-    for k in range(m):
-        t[k] = np.float64(u[k]) * np.float64(z[k])
     tail = 0.0
+    if m > 16:
+        if m % 2 == 1:
+            m -= 1
+            tail += np.float64(u[m]) * np.float64(z[m])
+        h = m // 2
+        for k in range(h):
+            t[k] = np.float64(u[k]) * np.float64(z[k]) + np.float64(u[k + h]) * np.float64(z[k + h])
+        m = h
+    else:
+        for k in range(m):
+            t[k] = np.float64(u[k]) * np.float64(z[k])
     while m > 16:
         if m % 2 == 1:
             m -= 1
             tail += t[m]
         h = m // 2
-        _fold_add(t[:h], t[h:m])
+        a = t[:h]
+        b = t[h : 2 * h]
+        for k in range(h):
+            a[k] = a[k] + b[k]
         m = h
     s = 0.0
     for k in range(m):

@@ -100,6 +100,80 @@ def test_float32_store_matches_reference_to_float32_precision(gamma, sigma, dt, 
     assert all(np.isfinite(v) for v in norms.values())
 
 
+def _tree_dot(u, z):
+    """_dot's pairwise order in float64: products, folds t[:h] += t[h:2h] to 16, odd ends peeled."""
+    t = u.astype(np.float64) * z.astype(np.float64)
+    tail, m = 0.0, len(t)
+    while m > 16:
+        if m % 2:
+            m -= 1
+            tail += t[m]
+        h = m // 2
+        t[:h] = t[:h] + t[h : 2 * h]
+        m = h
+    s = 0.0
+    for v in t[:m]:
+        s += v
+    return s + tail
+
+
+def _exact_order_tick(net, th, dth, vd, ad, ev, dt):
+    """The kernel's arithmetic in numpy float32, in its order: per row and Z type, the
+    segments in groups of four (u += (c0 w0 + c1 w1) + (c2 w2 + c3 w3)), the rest one at
+    a time; T_NN from the OLD weights. The contract that keeps recorded runs the same
+    bytes when the kernel is restructured (slave/rbfnn.py, _seg8)."""
+    n, l, f32 = net.n, net.l, np.float32
+    W, scale = net._W.copy(), net._scale.copy()
+    gain, decay = net.gamma * dt, 1.0 - net.gamma * net.sigma * dt
+    net.tick(th, dth, vd, ad, ev, dt, learn=False)  # the kernel's own features Z (weights unchanged)
+    Z = net.features.copy()
+    s_new = scale * decay
+    segs = [  # (segment index in the row, Z type, block)
+        [(j, "M") for j in range(n)] + [(n + 2 * j, "C") for j in range(n)] + [(3 * n, "G"), (3 * n + 1, "f")],
+        [(n + 2 * j + 1, "C") for j in range(n)] + [(3 * n + 2, "f")],
+        [(3 * n + 3, "f")],
+        [(3 * n + 4, "f")],
+    ]
+    mult = {"M": ad, "C": vd}
+    out = np.zeros(n)
+    for i in range(n):
+        g = {b: -gain[k] * ev[i] / s_new[k] for k, b in enumerate("MCGf")}
+        dots = []
+        for q, seg in enumerate(segs):
+            u = np.zeros(l, f32)
+            cs, hs, ws = [], [], []
+            for s_idx, b in seg:
+                k = "MCGf".index(b)
+                j = (s_idx if b == "M" else (s_idx - n) // 2) if b in mult else None
+                cs.append(f32(mult[b][j] * scale[k]) if j is not None else f32(scale[k]))
+                hs.append(f32(g[b] * mult[b][j]) if j is not None else f32(g[b]))
+                ws.append(W[i, s_idx * l : (s_idx + 1) * l])
+            m = 0
+            while m + 4 <= len(seg):
+                c, w = cs[m : m + 4], ws[m : m + 4]
+                u = u + ((c[0] * w[0] + c[1] * w[1]) + (c[2] * w[2] + c[3] * w[3]))
+                m += 4
+            for c, w in zip(cs[m:], ws[m:]):
+                u = u + c * w
+            for h, w in zip(hs, ws):
+                w[:] = w + h * Z[q]
+            dots.append(_tree_dot(u, Z[q]))
+        out[i] = (dots[0] + dots[1]) + (dots[2] + dots[3])
+    return out, W
+
+
+@pytest.mark.parametrize("n", [5, 7])  # n = 5: groups of 8, 4 and single segments; 7: of 8 only
+def test_kernel_is_bit_for_bit_its_documented_order(n):
+    rng = np.random.default_rng(n)
+    net = RBFNetworks(default_grids(n), GAMMA, SIGMA, n=n)
+    net.set_weights(rng.normal(0.0, 0.05, net.shape))
+    for _ in range(3):
+        th, dth, vd, ad, ev = (rng.normal(0.0, 0.6, n) for _ in range(5))
+        want_tau, want_w = _exact_order_tick(net, th, dth, vd, ad, ev, 1e-3)
+        tau = net.tick(th, dth, vd, ad, ev, 1e-3)
+        assert np.array_equal(tau, want_tau) and np.array_equal(net._W, want_w)
+
+
 def test_bad_precision_and_overshooting_leak_raise():
     with pytest.raises(ConfigError, match="precision"):
         RBFNetworks(default_grids(N), GAMMA, SIGMA, n=N, precision="float16")

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -195,30 +195,42 @@ class DynamicParams:
         )
 
 
-@dataclass
-class DynamicDiagnostics:
-    """What the last step computed, for slave/state and slave/learning."""
+# the per-joint rows of the diagnostics, in the work array's order from _E on (below)
+_DIAG_ROWS = (
+    ("e_theta", "[rad]"),
+    ("rho", "[rad] declared envelope per joint"),
+    ("eta", "[-]"),
+    ("v_d", "[rad/s]"),
+    ("v_d_dot", "[rad/s^2]"),
+    ("e_v", "[rad/s]"),
+    ("tau_barrier", "[N m] k_eta P' eta / rho"),
+    ("tau_nn", "[N m] T_NN (Fig. 12)"),
+    ("tau", "[N m] after the clip"),
+    ("rho_paper", "[rad] the paper's (28)"),
+    ("relax", "[rad] rho - rho_paper this tick"),
+    ("tau_cmd", "[N m] (36) before the clip"),
+    ("tau_envelope", "[N m] the terms of tau_cmd that diverge at the envelope, -k2 k1 rho eta - barrier"),
+)
 
-    t: float = 0.0  # [s]
-    e_theta: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad]
-    rho: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad] declared envelope per joint
-    eta: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [-]
-    v_d: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad/s]
-    v_d_dot: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad/s^2]
-    e_v: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad/s]
-    tau_nn: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [N m] T_NN (Fig. 12)
-    tau_barrier: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [N m] k_eta P' eta / rho
-    tau: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [N m] after the clip
-    tau_cmd: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [N m] (36) before the clip
-    # [N m] the terms of tau_cmd that diverge at the envelope, -k2 k1 rho eta - barrier
-    tau_envelope: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    rho_paper: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad] the paper's (28)
-    relax: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [rad] rho - rho_paper this tick
-    relax_next_max: float = 0.0  # [rad] largest relaxation the next tick will have
-    envelope_ratio: float = 0.0  # [-] max_i |e_i| / rho_i
-    clipped: bool = False  # e/rho had to be clipped this tick (envelope violation)
-    clip_count: int = 0  # clipped ticks since reset
-    saturated: bool = False  # some |tau_i| hit tau_max
+
+class DynamicDiagnostics:
+    """What the last step computed, for slave/state and slave/learning. The per-joint
+    figures (``_DIAG_ROWS``: e_theta, rho, ..., each (n,), empty before the first step)
+    are rows of one copy of the work array taken per step, read on demand: assigning
+    thirteen attributes a tick cost more than the step's own arithmetic."""
+
+    def __init__(self) -> None:
+        self.rows = np.zeros((len(_DIAG_ROWS), 0))  # never mutated after a step stores it
+        self.t = 0.0  # [s]
+        self.relax_next_max = 0.0  # [rad] largest relaxation the next tick will have
+        self.envelope_ratio = 0.0  # [-] max_i |e_i| / rho_i
+        self.clipped = False  # e/rho had to be clipped this tick (envelope violation)
+        self.clip_count = 0  # clipped ticks since reset
+        self.saturated = False  # some |tau_i| hit tau_max
+
+
+for _i, (_name, _unit) in enumerate(_DIAG_ROWS):
+    setattr(DynamicDiagnostics, _name, property(lambda self, i=_i: self.rows[i], doc=f"(n,) {_unit}"))
 
 
 # Rows of the per-joint work array: inputs, gains, branch/rho0, filter and relaxation
@@ -256,24 +268,35 @@ _ROWS = 27
 _OK, _BAD_INPUT, _BAD_TORQUE = 0, 1, 2
 
 
+# The constant parameters of _fused_step, packed in one float64 array (one argument, not
+# twelve: numba's dispatch costs per argument); switches are 0.0 / 1.0.
+(
+    _P_T0,
+    _P_RHO_INF,
+    _P_RATE,
+    _P_EPS,
+    _P_TAU_F,
+    _P_TRANSFORM,
+    _P_NN,
+    _P_RELAX,
+    _P_RELAX_RATE,
+    _P_RELAX_GAIN,
+    _P_RELAX_FLOOR,
+    _P_RELAX_MAX,
+) = range(12)
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def _fused_step(
     V,
+    P,
     t,
     dt,
-    t0,
-    rho_inf,
-    p_rate,
-    eps,
-    tau_f,
-    use_transform,
-    use_nn,
     has_prev,
-    use_relax,
-    relax_rate,
-    relax_gain,
-    relax_floor,
-    relax_max,
+    q,
+    dq,
+    q_d,
+    dq_d,
     W,
     X,
     centres,
@@ -290,8 +313,26 @@ def _fused_step(
     slave.envelope_relaxation in one compiled call: the same formulas as ErrorTransform,
     relax_step and step's documentation, fused because a dozen numpy calls on 7-vectors
     cost more than the arithmetic. Returns _OK, or _BAD_INPUT before touching any state,
-    or _BAD_TORQUE (the network has already learnt this tick)."""
+    or _BAD_TORQUE (the network has already learnt this tick). q, dq, q_d, dq_d go into
+    V's input rows first; P holds the constants (_P_*)."""
     n = V.shape[1]
+    for i in range(n):
+        V[_Q, i] = q[i]
+        V[_DQ, i] = dq[i]
+        V[_QD, i] = q_d[i]
+        V[_DQD, i] = dq_d[i]
+    t0 = P[_P_T0]
+    rho_inf = P[_P_RHO_INF]
+    p_rate = P[_P_RATE]
+    eps = P[_P_EPS]
+    tau_f = P[_P_TAU_F]
+    use_transform = P[_P_TRANSFORM] != 0.0
+    use_nn = P[_P_NN] != 0.0
+    use_relax = P[_P_RELAX] != 0.0
+    relax_rate = P[_P_RELAX_RATE]
+    relax_gain = P[_P_RELAX_GAIN]
+    relax_floor = P[_P_RELAX_FLOOR]
+    relax_max = P[_P_RELAX_MAX]
     for r in range(4):
         for i in range(n):
             if not np.isfinite(V[r, i]):
@@ -450,15 +491,35 @@ class DynamicController:
         saved = V.copy()
         w = None if self.nn is None else self.nn.weights()
         V[_LO], V[_HI], V[_RHO0] = -1.0, 1.0, 1.0
-        V[_Q : _DQD + 1] = 0.0
         self._has_prev = False
-        self._call(0.0, 1e-3)
+        zero = np.zeros(self.n)
+        self._P = self._params()
+        self._call(0.0, 1e-3, zero, zero, zero, zero)
         V[:] = saved
         if w is not None:
             self.nn.set_weights(w)
 
-    def _call(self, t: float, dt: float) -> int:
-        pr = self.transform.params
+    def _params(self) -> np.ndarray:
+        """_fused_step's constants (``_P_*``) as they are now (t0 changes at ``reset``)."""
+        pr, rl = self.transform.params, self.relaxation
+        return np.array(
+            [
+                self.transform.t0,
+                pr.rho_inf,
+                pr.p,
+                pr.ratio_eps,
+                self._tau_f,
+                float(self.params.error_transform),
+                float(self.nn is not None),
+                float(self._use_relax),
+                rl.rate,
+                rl.gain,
+                rl.floor,
+                rl.max_rad,
+            ]
+        )
+
+    def _call(self, t: float, dt: float, q, dq, q_d, dq_d) -> int:
         if self.nn is not None:
             if dt != self._dt or self._kernel is None:
                 self._kernel = self.nn.kernel_args(dt)
@@ -466,26 +527,7 @@ class DynamicController:
             k = self._kernel
         else:
             k = self._kernel_off
-        return _fused_step(
-            self._V,
-            t,
-            dt,
-            self.transform.t0,
-            pr.rho_inf,
-            pr.p,
-            pr.ratio_eps,
-            self._tau_f,
-            self.params.error_transform,
-            self.nn is not None,
-            self._has_prev,
-            self._use_relax,
-            self.relaxation.rate,
-            self.relaxation.gain,
-            self.relaxation.floor,
-            self.relaxation.max_rad,
-            *k,
-            self._flags,
-        )
+        return _fused_step(self._V, self._P, t, dt, self._has_prev, q, dq, q_d, dq_d, *k, self._flags)
 
     def reset(self, t0: float, q, q_d) -> None:
         """Start (or restart) at time t0 [s]: branches and rho0 from e(0) = q - q_d.
@@ -495,6 +537,7 @@ class DynamicController:
         if not math.isfinite(t0):
             raise ControllerInputError(f"t0 must be finite, got {t0!r}")
         self.transform.reset(t0, q - q_d)
+        self._P = self._params()
         V = self._V
         V[_LO], V[_HI], V[_RHO0] = self.transform.lo, self.transform.hi, self.transform.rho0
         V[_VPREV] = 0.0
@@ -535,9 +578,10 @@ class DynamicController:
         if not (np.shape(q) == np.shape(dq) == np.shape(q_d) == np.shape(dq_d) == (n,)):
             for name, v in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d)):
                 self._check(name, v)
+        f64 = np.float64  # no copies of float arrays: the step copies them into its work array
+        q, dq, q_d, dq_d = np.asarray(q, f64), np.asarray(dq, f64), np.asarray(q_d, f64), np.asarray(dq_d, f64)
         V = self._V
-        V[_Q], V[_DQ], V[_QD], V[_DQD] = q, dq, q_d, dq_d
-        code = self._call(t, dt)
+        code = self._call(t, dt, q, dq, q_d, dq_d)
         if code == _BAD_INPUT:
             for name, v in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d)):
                 self._check(name, v)
@@ -553,22 +597,7 @@ class DynamicController:
             self.transform.clip_count += 1
         d = self.diag
         d.t = t
-        out = V[_E:].copy()  # one copy per tick; the diagnostics are rows of it, never mutated later
-        (
-            d.e_theta,
-            d.rho,
-            d.eta,
-            d.v_d,
-            d.v_d_dot,
-            d.e_v,
-            d.tau_barrier,
-            d.tau_nn,
-            d.tau,
-            d.rho_paper,
-            d.relax,
-            d.tau_cmd,
-            d.tau_envelope,
-        ) = out
+        d.rows = rows = V[_E:].copy()  # one copy per tick; never mutated later
         d.envelope_ratio = float(f[0])
         d.clipped = clipped
         d.clip_count = self.transform.clip_count
@@ -576,7 +605,7 @@ class DynamicController:
         d.relax_next_max = float(f[3])
         if d.relax_next_max > 0.0 or self.relax_log.open:  # the common path: one compare
             self.relax_log.update(t, d.relax, V[_LAM], d.tau_cmd, self.tau_max)
-        return d.tau.copy()
+        return rows[_TAU - _E].copy()
 
     def relax_events(self) -> list:
         """Relaxation events since the last call (slave.envelope_relaxation.RelaxEvent)."""

@@ -29,6 +29,7 @@ from common.messages import (
 from common.node import Inbox, Node, Outbox, Sub
 from common.robot_model import NATURAL_POSTURE
 from common.scenario import Scenario
+from common.schema import copy_with
 from slave.config import ControllerConfig, SimSection, SlaveConfig, obstacles_from_list
 from slave.controller import Controller, make_controller
 from slave.obstacle_prediction import ObstaclePredictor
@@ -92,6 +93,7 @@ class SlaveNode(Node):
         self._clamps_reported = dict(self.controller.clamp_counts)
         self._clamp_event_ns: int | None = None  # when the last clamp event went out
         self._report_ns = int(controller.envelope.report_s * 1e9)
+        self._state0 = SlaveState()  # slave/state is built from it by copy_with: no constructor per tick
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> SlaveNode:
@@ -233,7 +235,8 @@ class SlaveNode(Node):
 
     def _state(self, q, dq, tau, saturated: bool) -> SlaveState:
         c = self.controller
-        return SlaveState(
+        return copy_with(
+            self._state0,
             t=self.sim.t,
             q=q,
             dq=dq,

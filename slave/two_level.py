@@ -54,7 +54,7 @@ class TwoLevelController:
             from_dict(DynamicParams, dyn, "controller.dynamic"), joint_names=RIGHT_ARM_JOINTS
         )
         self.kin = ArmKinematics("right")
-        self._fk = ArmFK(self.kin)  # x_e of the measured arm every tick: compiled, not Pinocchio
+        self._fk = ArmFK(self.kin)  # x_e of the measured arm: compiled, not Pinocchio
         self.kinematic = KinematicController(
             kinematic_params(cfg.kinematic),
             self.kin,
@@ -64,8 +64,9 @@ class TwoLevelController:
         )
         self.q_d = np.array(q0, float)
         self.dq_d = np.zeros(7)
-        self.x_e = self.kin.ee_position(self.q_d)
-        self.x_d = self.x_e.copy()
+        self._x_e = self.kin.ee_position(self.q_d)
+        self._q_meas: np.ndarray | None = None  # the q of the last step, whose x_e is not computed yet
+        self.x_d = self._x_e.copy()
         self.xdot_d = np.zeros(3)
         self.envelope = TargetEnvelope(cfg.envelope, self.x_d, cfg.resume_speed_m_s, cfg.target_jump_m)
         self._cmd_seen: MasterCommand | None = None
@@ -87,6 +88,14 @@ class TwoLevelController:
 
     def relax_events(self) -> list:
         return self.dynamic.relax_events()
+
+    @property
+    def x_e(self) -> np.ndarray:
+        """The measured arm's end effector [m] at the last step's q (at the start, θ_d's):
+        computed when read, so ticks that publish no slave/state skip it."""
+        if self._q_meas is not None:
+            self._x_e, self._q_meas = self._fk.ee_position(self._q_meas), None
+        return self._x_e
 
     @property
     def q_p(self) -> np.ndarray:
@@ -137,7 +146,7 @@ class TwoLevelController:
             self._started = True
         arm = self.collision_filter.step(self.dt, col.arms.get("right") if col is not None else None)
         self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, self.xdot_d, arm)
-        self.x_e = self._fk.ee_position(q)
+        self._q_meas = q  # x_e on demand (the property); the caller never mutates q
         try:
             return self.dynamic.step(t, self.dt, q, dq, self.q_d, self.dq_d)
         except NonFiniteTorqueError:

@@ -131,36 +131,52 @@ def bench_receive(seconds: float = 3.0, flood_hz: float = 2000.0, rounds: int = 
     return out
 
 
-def bench_slave_tick(repeats: int = 2000) -> dict:
-    """One whole slave tick (kinematic level, dynamic level with full-size networks, one
-    MuJoCo step, the messages it builds), with a fresh command every 10th tick: the master
-    publishes at 100 Hz, the slave ticks at 1 kHz. ``slave_tick_us`` without an obstacle,
-    ``slave_tick_obstacle_us`` with experiment C's ball (the true distance every tick)."""
-    from common import scenario
+def _slave_ticker(node, feedback: bool = False) -> Callable[[], None]:
+    """One slave tick as the bench drives it: a 5 cm sway of the target with the
+    ellipse's period, a fresh master/command every 10th tick (the master publishes at
+    100 Hz, the slave ticks at 1 kHz). ``feedback``: the node's own perception/collision
+    (``perception.source = "truth"``, 30 Hz) comes back to it as its input, as in the
+    in-process runtime, so the kinematic level sees the obstacles."""
     from common.bus import Subscription
     from common.messages import MasterCommand
     from common.node import Inbox
+
+    sub = Subscription("master/command", mode="latest")
+    subs = {"master/command": sub}
+    if feedback:
+        subs["perception/collision"] = Subscription("perception/collision", mode="latest")
+    inbox = Inbox(subs)
+    x0 = node.controller.x_e.copy()
+    w = 2 * np.pi / 2.5  # [rad/s]
+    state = {"k": 0}
+
+    def tick() -> None:
+        k = state["k"] = state["k"] + 1
+        t = k * 1e-3
+        x = x0 + np.array([0.0, 0.05 * np.sin(w * t), 0.0])
+        v = np.array([0.0, 0.05 * w * np.cos(w * t), 0.0])
+        if k % 10 == 1:
+            sub.push(MasterCommand(x_d=x, xdot_d=v).stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
+        inbox.refresh()
+        out = node.step(k * 1_000_000, inbox)
+        if feedback:
+            for topic, msg in out:
+                if topic == "perception/collision":
+                    subs[topic].push(msg.stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
+
+    return tick
+
+
+def bench_slave_tick(repeats: int = 2000) -> dict:
+    """One whole slave tick (kinematic level, dynamic level with full-size networks, one
+    MuJoCo step, the messages it builds; ``_slave_ticker``). ``slave_tick_us`` without an
+    obstacle, ``slave_tick_obstacle_us`` with experiment C's ball (the true distance every
+    tick)."""
+    from common import scenario
     from slave.node import SlaveNode
 
     def ticker(name: str, overrides: list[str]) -> Callable[[], None]:
-        node = SlaveNode.from_scenario(scenario.load(name, overrides))
-        sub = Subscription("master/command", mode="latest")
-        inbox = Inbox({"master/command": sub})
-        x0 = node.controller.x_e.copy()
-        w = 2 * np.pi / 2.5  # [rad/s] a 5 cm sway with the ellipse's period
-        state = {"k": 0}
-
-        def tick() -> None:
-            k = state["k"] = state["k"] + 1
-            t = k * 1e-3
-            x = x0 + np.array([0.0, 0.05 * np.sin(w * t), 0.0])
-            v = np.array([0.0, 0.05 * w * np.cos(w * t), 0.0])
-            if k % 10 == 1:
-                sub.push(MasterCommand(x_d=x, xdot_d=v).stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
-            inbox.refresh()
-            node.step(k * 1_000_000, inbox)
-
-        return tick
+        return _slave_ticker(SlaveNode.from_scenario(scenario.load(name, overrides)))
 
     idle = ticker("idle", ["controller.mode=full", "perception.source=none", "sim.payload_kg=1.3"])
     ball = ticker("collision_avoidance", ["perception.source=truth"])
@@ -168,6 +184,65 @@ def bench_slave_tick(repeats: int = 2000) -> dict:
         "slave_tick_us": _median_us(idle, repeats, warmup=200),
         "slave_tick_obstacle_us": _median_us(ball, repeats // 2, warmup=200),
     }
+
+
+SLAVE_SCALING_OBSTACLES = (1, 4, 16)
+
+
+def slave_scaling(ticks: int = 1500, warmup: int = 200, seed: int = 0) -> list[dict]:
+    """Rows of the scaling table: the slave tick against 1, 4 and 16 obstacles (the
+    perception rows' scattered set, perception.bench.scattered_obstacles), the
+    collision_avoidance scenario with perception.source = "truth": the true distance
+    every tick, the true per-link collision points at 30 Hz fed back to the kinematic
+    level. Median, p99 and mean [µs]: the 30 Hz per-link pass is in the tail and the
+    mean, not the median."""
+    from common import scenario
+    from common.config import from_dict
+    from common.messages import Obstacle
+    from perception.bench import scattered_obstacles
+    from slave.config import ControllerConfig, SimSection, SlaveConfig, obstacles_from_list
+    from slave.node import SlaveNode
+
+    sc = scenario.load("collision_avoidance", ["perception.source=truth"])
+    rows = []
+    for n in SLAVE_SCALING_OBSTACLES:
+        tables = [  # perception's obstacles as [[obstacles]] tables (sizes: as many as the shape has)
+            {
+                "name": o["name"],
+                "shape": o["shape"],
+                "size": [float(v) for v in o["size"][: Obstacle.SIZES_USED[o["shape"]]]],
+                "pos": [float(v) for v in o["pos"]],
+                "quat": [float(v) for v in o["quat"]],
+            }
+            for o in scattered_obstacles(n, seed)
+        ]
+        node = SlaveNode(
+            from_dict(SlaveConfig, sc.section("slave"), "slave"),
+            from_dict(ControllerConfig, sc.section("controller"), "controller"),
+            from_dict(SimSection, sc.section("sim"), "sim"),
+            obstacles_from_list(tables),
+            collision_source="truth",
+        )
+        tick = _slave_ticker(node, feedback=True)
+        for _ in range(warmup):
+            tick()
+        times = []
+        for _ in range(ticks):
+            t0 = time.perf_counter()
+            tick()
+            times.append(time.perf_counter() - t0)
+        us = np.array(times) * 1e6
+        rows.append(
+            {
+                "component": "slave",
+                "obstacles": n,
+                "slave_tick_us": float(np.median(us)),
+                "slave_tick_p99_us": float(np.percentile(us, 99)),
+                "slave_tick_mean_us": float(us.mean()),
+                "holds": node.holds,  # 0: the feedback kept perception fresh (no watchdog hold)
+            }
+        )
+    return rows
 
 
 def bench_kinematic() -> dict:
@@ -278,6 +353,7 @@ def bench_sim() -> dict:
 # where they mean the same (obstacles, depth, robots).
 SCALING: dict[str, Callable[[], list[dict]]] = {
     "perception": perception_scaling,  # the frame against 1, 4, 16 obstacles x QVGA, VGA depth
+    "slave": slave_scaling,  # the tick against 1, 4, 16 obstacles (true distances, 30 Hz per-link points)
 }
 
 

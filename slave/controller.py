@@ -33,6 +33,8 @@ class Controller(Protocol):
     @property
     def q_p(self) -> np.ndarray: ...  # (7,) parallel-system posture θ_r [rad]
     @property
+    def e_theta(self) -> np.ndarray: ...  # (7,) θ − θ_d of the last step [rad]
+    @property
     def x_e(self) -> np.ndarray: ...  # (3,) measured end effector [m]
     @property
     def x_d(self) -> np.ndarray: ...  # (3,) target in use [m]
@@ -92,6 +94,7 @@ class HoldController:
         self._kin = ArmKinematics("right")
         self.x_e = self._kin.ee_position(self.q_d)
         self.x_d = self.x_e.copy()
+        self._q = self.q_d  # the last measured q (e_theta)
 
     def step(
         self,
@@ -103,7 +106,12 @@ class HoldController:
         holding: bool = False,
     ) -> np.ndarray:
         self.x_e = self._kin.ee_position_fk(q)
+        self._q = q
         return self.kp * (self.q_d - q) - self.kd * dq
+
+    @property
+    def e_theta(self) -> np.ndarray:
+        return self._q - self.q_d
 
     def learning(self, t: float) -> Learning | None:
         return None

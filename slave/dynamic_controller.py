@@ -575,11 +575,11 @@ class DynamicController:
         if not (dt > 0.0 and math.isfinite(dt) and math.isfinite(t)):
             raise ControllerInputError(f"need finite t and finite dt > 0, got t={t!r} dt={dt!r}")
         n = self.n
-        if not (np.shape(q) == np.shape(dq) == np.shape(q_d) == np.shape(dq_d) == (n,)):
-            for name, v in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d)):
-                self._check(name, v)
         f64 = np.float64  # no copies of float arrays: the step copies them into its work array
         q, dq, q_d, dq_d = np.asarray(q, f64), np.asarray(dq, f64), np.asarray(q_d, f64), np.asarray(dq_d, f64)
+        if not (q.shape == dq.shape == q_d.shape == dq_d.shape == (n,)):
+            for name, v in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d)):
+                self._check(name, v)
         V = self._V
         code = self._call(t, dt, q, dq, q_d, dq_d)
         if code == _BAD_INPUT:

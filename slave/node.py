@@ -243,7 +243,7 @@ class SlaveNode(Node):
             tau=tau,
             q_d=c.q_d,
             dq_d=c.dq_d,
-            e_theta=q - c.q_d,
+            e_theta=c.e_theta,
             rho=c.rho,
             rho_paper=c.rho_paper,
             q_p=c.q_p,

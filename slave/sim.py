@@ -103,6 +103,7 @@ class BaxterSim:
         self._is_obs[self._obs_geoms] = True
         self._point_bodies = {a: np.array([m.body(n).id for n in b]) for a, b in _POINT_BODIES.items()}
         self._fromto = np.zeros(6)
+        _peak_ratio(np.zeros(7), EFFORT_LIMITS)  # compile (or load the cache) now, not on the first step
         self.reset()
         log.info(
             "BaxterSim: %d bodies, %d geoms, dt=%.4g s, gravcomp=%s, %d obstacles, %s actuators",
@@ -198,10 +199,10 @@ class BaxterSim:
         cmd = np.asarray(tau, dtype=float)
         if cmd.shape != (7,):
             raise ValueError(f"tau must have shape (7,), got {cmd.shape}")
-        peak = float(np.abs(cmd / EFFORT_LIMITS).max())  # NaN propagates, inf stays inf
+        peak = _peak_ratio(cmd, EFFORT_LIMITS)  # NaN propagates, inf stays inf
         if not math.isfinite(peak):  # never integrate NaN, and never clip inf to a limit
             raise ValueError(f"tau must be finite, got {cmd.tolist()}")
-        # one reduction on the common path (no clip needed): this runs at 1 kHz
+        # one compiled reduction on the common path (no clip needed): this runs at 1 kHz
         self._saturated = peak > 1.0
         applied = np.clip(cmd, -EFFORT_LIMITS, EFFORT_LIMITS) if self._saturated else cmd.copy()
         d = self._data
@@ -435,6 +436,21 @@ class BaxterSim:
             "payload_mass_kg": self.payload_mass,
             "payload_radius_m": self.config.payload_radius_m,
         }
+
+
+@njit(cache=True, nogil=True)
+def _peak_ratio(cmd, limits):
+    """max_i |cmd_i / limits_i|, NaN if any is NaN: numpy's ``np.abs(cmd / limits).max()``
+    in one call (three numpy calls cost ~5 µs in the tick, right after the networks'
+    stream has evicted the caches)."""
+    peak = abs(cmd[0] / limits[0])
+    for i in range(1, cmd.shape[0]):
+        r = abs(cmd[i] / limits[i])
+        if r > peak or r != r:
+            peak = r
+        if peak != peak:
+            return peak
+    return peak
 
 
 @njit(cache=True, nogil=True)

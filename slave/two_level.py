@@ -66,6 +66,8 @@ class TwoLevelController:
         self.dq_d = np.zeros(7)
         self._x_e = self.kin.ee_position(self.q_d)
         self._q_meas: np.ndarray | None = None  # the q of the last step, whose x_e is not computed yet
+        self._q_last = self.q_d  # the q of the last step (e_theta, when the dynamic level has none)
+        self._e_from_dynamic = False
         self.x_d = self._x_e.copy()
         self.xdot_d = np.zeros(3)
         self.envelope = TargetEnvelope(cfg.envelope, self.x_d, cfg.resume_speed_m_s, cfg.target_jump_m)
@@ -88,6 +90,14 @@ class TwoLevelController:
 
     def relax_events(self) -> list:
         return self.dynamic.relax_events()
+
+    @property
+    def e_theta(self) -> np.ndarray:
+        """θ − θ_d of the last step [rad]: the dynamic level's own (the same subtraction),
+        or computed here when that step did not finish (a diverged network)."""
+        if self._e_from_dynamic:
+            return self.dynamic.diag.e_theta
+        return self._q_last - self.q_d
 
     @property
     def x_e(self) -> np.ndarray:
@@ -146,9 +156,12 @@ class TwoLevelController:
             self._started = True
         arm = self.collision_filter.step(self.dt, col.arms.get("right") if col is not None else None)
         self.q_d, self.dq_d = self.kinematic.step(self.dt, self.x_d, self.xdot_d, arm)
-        self._q_meas = q  # x_e on demand (the property); the caller never mutates q
+        self._q_meas = self._q_last = q  # x_e on demand (the property); the caller never mutates q
+        self._e_from_dynamic = False
         try:
-            return self.dynamic.step(t, self.dt, q, dq, self.q_d, self.dq_d)
+            tau = self.dynamic.step(t, self.dt, q, dq, self.q_d, self.dq_d)
+            self._e_from_dynamic = True
+            return tau
         except NonFiniteTorqueError:
             # the network diverged and was reset: hold with the plain feedback part this tick
             self.nn_failures += 1

@@ -114,6 +114,8 @@ class KinematicController:
         self._st = np.zeros(1, kernel.STATE_DTYPE)
         self._inp = np.zeros(1, kernel.INPUT_DTYPE)
         self._sv = self._st[0]
+        # views of the fields read every tick: a structured scalar's field costs ~0.5 µs a read
+        self._qr_view, self._alpha_view, self._d_view = self._st["qr"][0], self._st["alpha"], self._st["d"]
         self._estimate = ObstacleEstimate(params.approach.velocity_tau_s, params.approach.velocity_max)
         self._bad_links_logged = False  # per-link collision data unusable: warned once
         if reference:
@@ -164,7 +166,7 @@ class KinematicController:
 
     @property
     def q_p(self) -> np.ndarray:
-        return self._sv["qr"].copy()
+        return self._qr_view.copy()
 
     # the per-tick diagnostics, read from the state record (copies: never mutated later)
     @property
@@ -193,11 +195,11 @@ class KinematicController:
 
     @property
     def alpha(self) -> float:
-        return float(self._sv["alpha"])
+        return float(self._alpha_view[0])
 
     @property
     def d(self) -> float:
-        return float(self._sv["d"])
+        return float(self._d_view[0])
 
     @property
     def beta(self) -> float:

@@ -21,7 +21,7 @@ import pytest
 
 from common.errors import RecordingError
 from common.recording import read_recording
-from common.waiting import free_port
+from common.waiting import free_port, wait_until
 
 PY = sys.executable
 HERE = Path(__file__).resolve()
@@ -112,16 +112,6 @@ def listen_main(a) -> int:
 
 
 # ============================================================================ helpers (test side)
-
-
-def wait_for(cond, timeout: float, what: str, poll: float = 0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(poll)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def readline_until(proc: subprocess.Popen, stream, token: str, timeout: float) -> str:
@@ -270,7 +260,7 @@ def test_10x_load_zero_gaps(tmp_path, net):
         time.sleep(1.2)
         return out.stat().st_size == size
 
-    wait_for(drained, 60, "the recorder to drain its queue", poll=0)
+    wait_until(drained, 60, "the recorder to drain its queue", interval_s=0)
     rec_proc.send_signal(signal.SIGTERM)
     _, err = rec_proc.communicate(timeout=60)
     assert rec_proc.returncode == 0, err
@@ -388,7 +378,7 @@ def _replay_once(path, port, robot, expect, extra=()):
             lst.stdin.flush()
             return int(readline_until(lst, lst.stdout, "\n", 10).strip().splitlines()[-1])
 
-        wait_for(lambda: count() >= len(expect), 20, "the listener to receive every message", poll=0.05)
+        wait_until(lambda: count() >= len(expect), 20, "the listener to receive every message", interval_s=0.05)
         out, _ = lst.communicate("dump\n", timeout=30)
     finally:
         if lst.poll() is None:
@@ -454,7 +444,7 @@ def test_replayer_topics_window_rate_loop_pause(tmp_path):
     rp = Replayer(rec, bus, ReplayConfig(rate=20.0, loop=True, clock_hz=0))
     th = threading.Thread(target=rp.run)
     th.start()
-    wait_for(lambda: len(bus.sent) >= 450, 20, "a second pass")
+    wait_until(lambda: len(bus.sent) >= 450, 20, "a second pass")
     rp.stop()
     th.join(10)
     assert rp.stats.passes >= 2 and rp.stats.stopped
@@ -466,11 +456,11 @@ def test_replayer_topics_window_rate_loop_pause(tmp_path):
     rp = Replayer(rec, bus, ReplayConfig(rate=1.0, clock_hz=0))
     th = threading.Thread(target=rp.run)
     th.start()
-    wait_for(lambda: len(bus.sent) >= 50, 10, "50 messages")
+    wait_until(lambda: len(bus.sent) >= 50, 10, "50 messages")
     rp.pause()
     n = len(bus.sent)
     t_pause = time.monotonic()
-    wait_for(lambda: time.monotonic() - t_pause > 0.3, 5, "0.3 s of pause")
+    wait_until(lambda: time.monotonic() - t_pause > 0.3, 5, "0.3 s of pause")
     assert len(bus.sent) <= n + 1  # at most the one already due
     rp.resume()
     th.join(10)

@@ -54,8 +54,10 @@ def _absurd(rng, k: int) -> dict:
             _ob(str(rng.choice(["box", "sphere", "capsule"])), rng.uniform(0.01, 0.5, 3), p, rng.uniform(-1, 1, 4))
             for p in rng.uniform([-0.5, -1.5, -1.0], [2.0, 1.0, 1.5], (63, 3))
         ]
-    elif c == 2:
-        obs = [_ob("box", rng.uniform(1, 100, 3), rng.uniform(-500, 500, 3)) for _ in range(63)]
+    elif c == 2:  # huge boxes anywhere, and small ones 50-500 m away (beyond the Kinect's range)
+        far = rng.uniform(50, 500, (31, 3)) * rng.choice([-1.0, 1.0], (31, 3))
+        obs = [_ob("box", rng.uniform(1, 100, 3), rng.uniform(-500, 500, 3)) for _ in range(32)]
+        obs += [_ob("box", (0.1, 0.1, 0.1), p) for p in far]
     elif c == 3:
         obs = [_ob("sphere", (5e-4, 0.0, 0.0), (0.8, -0.5, 0.3)), _ob("box", (0.1, 0.1, 2e-4), (0.9, -0.4, 0.3))]
     elif c == 4:

@@ -130,6 +130,9 @@ def serve_node(node, args, scenario, *, name: str) -> int:
     try:
         metrics = host.run()  # RoleTaken (exit 3): another node holds the role, or took it over
     finally:
+        # host.run closes the bus; a Ctrl-C before it installed its handlers did not get there,
+        # and an open Zenoh session holds the interpreter's exit for ~30 s
+        bus.close()
         if out is not None:
             out.close()
     metrics["scenario"] = scenario.name

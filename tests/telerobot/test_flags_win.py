@@ -32,12 +32,13 @@ def _first_lines(args: list[str], token: str, timeout: float = 120) -> str:
     try:
         wait_until(lambda: seen.append(p.stderr.readline()) or token in seen[-1] or p.poll() is not None, timeout)
     finally:
-        p.send_signal(signal.SIGINT)
+        p.send_signal(signal.SIGINT)  # often before the node's own handlers are installed
         try:
-            p.wait(30)
+            p.wait(20)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+            raise AssertionError(f"telerobot {args[0]} did not stop on Ctrl-C: {''.join(seen)}") from None
     return "".join(seen)
 
 

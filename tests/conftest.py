@@ -17,6 +17,39 @@ import pytest
 from common.waiting import wait_until
 
 
+class Procs:
+    """Child processes of a test (``python ARGS``; ``telerobot`` for ``python -m telerobot
+    ARGS``), each logging to ``tmp_path/<name>-<n>.log`` (``p.logname``), all killed at the end."""
+
+    def __init__(self, tmp_path) -> None:
+        self.tmp = tmp_path
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, name: str, args: list[str]) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
+        p = subprocess.Popen([sys.executable, *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        p.logname = log.name  # type: ignore[attr-defined]
+        self.procs.append(p)
+        return p
+
+    def telerobot(self, name: str, args: list[str]) -> subprocess.Popen:
+        return self.start(name, ["-m", "telerobot", *args])
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    """A ``Procs`` for this test: every process it starts is killed when the test ends."""
+    ps = Procs(tmp_path)
+    yield ps
+    ps.close()
+
+
 @pytest.fixture
 def cli():
     """``cli(*args, timeout=300, env=None, cwd=None)``: ``telerobot ARGS`` in a child

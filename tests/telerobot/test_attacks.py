@@ -36,32 +36,6 @@ HOLD_MAX_S = 0.2  # [s] issue 17: at most one watchdog hold, this long at most
 NODE = ["--cpu-policy", "off"]  # the shared test machine: no SCHED_FIFO loops from tests
 
 
-class Procs:
-    def __init__(self, tmp_path) -> None:
-        self.tmp = tmp_path
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, name: str, args: list[str]) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
-        p = subprocess.Popen([PY, *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        p.logname = log.name  # type: ignore[attr-defined]
-        self.procs.append(p)
-        return p
-
-    def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(timeout=10)
-
-
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.close()
-
-
 def net(port: int, listen: bool = False) -> list[str]:
     if listen:
         return ["--listen", f"tcp/127.0.0.1:{port}"]

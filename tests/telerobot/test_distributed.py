@@ -36,34 +36,6 @@ HOLD_WITHIN_S = 0.2  # [s] issue #8: the slave holds within 0.2 s of losing the 
 DELIVERY_S = 0.02  # [s] allowance for delivery of the last input + the slave tick that took it
 
 
-class Procs:
-    """Starts processes and kills every one of them at the end."""
-
-    def __init__(self, tmp_path) -> None:
-        self.tmp = tmp_path
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, name: str, args: list[str]) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
-        p = subprocess.Popen([PY, *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        p.logname = log.name  # type: ignore[attr-defined]
-        self.procs.append(p)
-        return p
-
-    def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(timeout=10)
-
-
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.close()
-
-
 def net_args(port: int, listen: bool) -> list[str]:
     if listen:
         return ["--listen", f"tcp/127.0.0.1:{port}"]

@@ -38,36 +38,6 @@ TWO_LEVEL = ["slave", "--scenario", "idle", "--set", "controller.mode=full"]  # 
 TOL = 1e-9  # [m] rounding
 
 
-class Procs:
-    """Starts telerobot processes (logs in tmp_path) and kills every one of them at the end."""
-
-    def __init__(self, tmp_path) -> None:
-        self.tmp = tmp_path
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, name: str, args: list[str]) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
-        p = subprocess.Popen(
-            [PY, "-m", "telerobot", *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
-        p.logname = log.name  # type: ignore[attr-defined]
-        self.procs.append(p)
-        return p
-
-    def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(timeout=10)
-
-
-@pytest.fixture
-def procs(tmp_path):
-    ps = Procs(tmp_path)
-    yield ps
-    ps.close()
-
-
 def stop(p: subprocess.Popen) -> str:
     """SIGTERM, exit 0, and the process's log."""
     rc = stop_process(p, log_path=p.logname)  # type: ignore[attr-defined]
@@ -110,7 +80,7 @@ def states(rec) -> dict[str, np.ndarray]:
 def test_runaway_targets_from_a_second_session_stay_inside_the_envelope(procs, tmp_path):
     port = free_port()
     sess = Session(port, tmp_path / "rec.mcap")
-    slave = procs.start("slave", [*TWO_LEVEL, "--metrics", str(tmp_path / "slave.json"), *peer(port)])
+    slave = procs.telerobot("slave", [*TWO_LEVEL, "--metrics", str(tmp_path / "slave.json"), *peer(port)])
     try:
         wait_until(lambda: sess.latest_state() is not None, 60, "slave/state", [slave])
         attacker = sess.bus.publisher("master/command")
@@ -166,19 +136,21 @@ def test_a_slave_restarted_under_a_running_master_approaches_its_target(procs, t
     outrun it in its sim time."""
     port = free_port()
     sess = Session(port, tmp_path / "rec.mcap")
-    s1 = procs.start("slave", [*TWO_LEVEL, *peer(port)])
+    s1 = procs.telerobot("slave", [*TWO_LEVEL, *peer(port)])
     try:
         wait_until(lambda: sess.latest_state() is not None, 60, "slave/state", [s1])
         target = np.asarray(NATURAL_EE) + [0.0, -0.133, 0.0]
         point = ",".join(f"{v:.4f}" for v in target)
-        master = procs.start("master", ["master", "--input", "hold", "--point", point, "--keep-running", *peer(port)])
+        master = procs.telerobot(
+            "master", ["master", "--input", "hold", "--point", point, "--keep-running", *peer(port)]
+        )
         wait_until(
             lambda: np.linalg.norm(sess.latest_state().x_d - target) < 1e-3, 120, "the first slave at the target", [s1]
         )
         s1.kill()
         s1.wait(timeout=10)
         first_t = [None]
-        s2 = procs.start("slave", [*TWO_LEVEL, *peer(port)])
+        s2 = procs.telerobot("slave", [*TWO_LEVEL, *peer(port)])
 
         def new_slave_following() -> bool:
             st = sess.latest_state()
@@ -222,10 +194,10 @@ def test_the_operator_is_told_when_the_slave_does_not_follow(procs, tmp_path):
     mode hold, and the master's line says holding."""
     port = free_port()
     sess = Session(port, tmp_path / "rec.mcap")
-    idle = procs.start("slave", ["slave", "--scenario", "idle", *peer(port)])
+    idle = procs.telerobot("slave", ["slave", "--scenario", "idle", *peer(port)])
     try:
         wait_until(lambda: sess.latest_state() is not None, 60, "slave/state", [idle])
-        master = procs.start("master", ["master", "--input", "hold", "--keep-running", *peer(port)])
+        master = procs.telerobot("master", ["master", "--input", "hold", "--keep-running", *peer(port)])
         wait_until(lambda: sess.latest_state().cmd_seq > 50, 60, "commands at the slave", [idle, master])
         assert sess.latest_state().mode == "idle"
         text = stop(master)
@@ -237,9 +209,9 @@ def test_the_operator_is_told_when_the_slave_does_not_follow(procs, tmp_path):
         assert all("no obstacle" in ln for ln in lines if "|e|" in ln) and not any("d=10.000m" in ln for ln in lines)
 
         # the paper's controller waiting for perception that never comes: the watchdog holds
-        holding = procs.start("slave", [*TWO_LEVEL, "--set", "perception.source=kinect", *peer(port)])
+        holding = procs.telerobot("slave", [*TWO_LEVEL, "--set", "perception.source=kinect", *peer(port)])
         wait_until(lambda: sess.latest_state().mode == "hold" and sess.latest_state().t > 0.5, 60, "hold", [holding])
-        master = procs.start("master", ["master", "--input", "hold", "--keep-running", *peer(port)])
+        master = procs.telerobot("master", ["master", "--input", "hold", "--keep-running", *peer(port)])
         wait_until(lambda: sess.latest_state().cmd_seq > 50, 60, "commands at the slave", [holding, master])
         assert sess.latest_state().mode == "hold" and sess.latest_state().stale_perception
         text = stop(master)

@@ -31,8 +31,8 @@ _ZERO73 = np.zeros((N_JOINTS, 3))
 for _a in (_ZERO3, _ZERO7, _ZERO73):
     _a.setflags(write=False)
 
-# (arm, prm, st, inp) records -> (θ_d, θ̇_d): kernel.tick, or a reference.ReferenceTick
-Tick = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+# (arm, prm, st, inp) records -> st.q, st.dq updated (θ_d, θ̇_d): kernel.tick, or a reference.ReferenceTick
+Tick = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], object]
 
 
 class KinematicInputError(TelerobotError, ValueError):
@@ -114,8 +114,13 @@ class KinematicController:
         self._st = np.zeros(1, kernel.STATE_DTYPE)
         self._inp = np.zeros(1, kernel.INPUT_DTYPE)
         self._sv = self._st[0]
-        # views of the fields read every tick: a structured scalar's field costs ~0.5 µs a read
-        self._qr_view, self._alpha_view, self._d_view = self._st["qr"][0], self._st["alpha"], self._st["d"]
+        # views of the fields read and written every tick: a structured scalar's field costs
+        # ~0.5 µs a read, a record assigned from a tuple ~2-3 µs
+        st, inp = self._st, self._inp
+        self._q_view, self._dq_view, self._qr_view = st["q"][0], st["dq"][0], st["qr"][0]
+        self._alpha_view, self._d_view = st["alpha"], st["d"]
+        self._inp_dt, self._inp_x_d, self._inp_xdot_d = inp["dt"], inp["x_d"][0], inp["xdot_d"][0]
+        self._inp_clear = False  # inp holds "no obstacle" in every field but dt, x_d, xdot_d
         self._estimate = ObstacleEstimate(params.approach.velocity_tau_s, params.approach.velocity_max)
         self._bad_links_logged = False  # per-link collision data unusable: warned once
         if reference:
@@ -270,8 +275,30 @@ class KinematicController:
         est = self._estimate
         if collision is None or not collision.obstacle:
             est.update(dt, None, None)
-            self._inp[0] = (dt, x_d, xdot_d, False, 0.0, 0, _ZERO3, _ZERO3, False, _ZERO3, 0.0, False, _ZERO7, _ZERO73)
+            if self._inp_clear:  # the common case: only this tick's target changes
+                self._inp_dt[0] = dt
+                self._inp_x_d[:] = x_d
+                self._inp_xdot_d[:] = xdot_d
+            else:
+                self._inp[0] = (
+                    dt,
+                    x_d,
+                    xdot_d,
+                    False,
+                    0.0,
+                    0,
+                    _ZERO3,
+                    _ZERO3,
+                    False,
+                    _ZERO3,
+                    0.0,
+                    False,
+                    _ZERO7,
+                    _ZERO73,
+                )
+                self._inp_clear = True
         elif not self.avoidance:
+            self._inp_clear = False
             self._inp[0] = (
                 dt,
                 x_d,
@@ -294,6 +321,7 @@ class KinematicController:
             est.update(dt, p_cr, p_co)
             has_n = est.n is not None
             links = self._links(collision)
+            self._inp_clear = False
             self._inp[0] = (
                 dt,
                 x_d,
@@ -308,7 +336,8 @@ class KinematicController:
                 est.v_obs_n,
                 *links,
             )
-        self._q, self._dq = self._tick(self._arm, self._prm, self._st, self._inp)
+        self._tick(self._arm, self._prm, self._st, self._inp)
+        self._q, self._dq = self._q_view.copy(), self._dq_view.copy()
         self.x_d = x_d
         return self._q, self._dq
 

@@ -227,7 +227,8 @@ def obstacle_stage(arm, prm, st, inp):
 @njit(cache=True)
 def tick(arm_rec, prm_rec, st_rec, inp_rec):
     """One tick of the kinematic level and of the parallel system (module docstring).
-    Updates st in place; returns (θ_d, θ̇_d) after the tick, new arrays [rad], [rad/s]."""
+    Updates st in place: (θ_d, θ̇_d) after the tick are st.q, st.dq [rad], [rad/s]
+    (nothing returned: boxing two new arrays cost ~1 µs a tick)."""
     arm, prm, st, inp = arm_rec[0], prm_rec[0], st_rec[0], inp_rec[0]
     dt = inp.dt
     q = st.q.copy()
@@ -329,4 +330,3 @@ def tick(arm_rec, prm_rec, st_rec, inp_rec):
     st.z_r[:] = z_r
     st.manipulability = w
     st.damping = lam
-    return q_new, dq

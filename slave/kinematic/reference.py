@@ -162,7 +162,8 @@ def clamped_solve(jac, xdot, push, lb, ub, vmax, w0, lambda_max, null=None) -> n
 
 
 class ReferenceTick:
-    """``kernel.tick`` in numpy: ``ReferenceTick(kin)(arm, prm, st, inp) -> (θ_d, θ̇_d)``."""
+    """``kernel.tick`` in numpy: ``ReferenceTick(kin)(arm, prm, st, inp)`` updates st the
+    same way (θ_d, θ̇_d in st.q, st.dq, which the controller reads) and also returns them."""
 
     def __init__(self, kin: ArmKinematics) -> None:
         self._kin = kin

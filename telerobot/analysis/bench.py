@@ -157,10 +157,10 @@ def _slave_ticker(node, feedback: bool = False) -> Callable[[], None]:
 
     def tick() -> None:
         k = state["k"] = state["k"] + 1
-        t = k * 1e-3
-        x = x0 + np.array([0.0, 0.05 * np.sin(w * t), 0.0])
-        v = np.array([0.0, 0.05 * w * np.cos(w * t), 0.0])
-        if k % 10 == 1:
+        if k % 10 == 1:  # the master's side: only on the ticks that get a command
+            t = k * 1e-3
+            x = x0 + np.array([0.0, 0.05 * np.sin(w * t), 0.0])
+            v = np.array([0.0, 0.05 * w * np.cos(w * t), 0.0])
             sub.push(MasterCommand(x_d=x, xdot_d=v).stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
         inbox.refresh()
         out = node.step(k * 1_000_000, inbox)

@@ -74,6 +74,10 @@ class BaxterSim:
         self.config = config if config is not None else SimConfig()
         self._model = build_spec(self.config).compile()
         self._data = mujoco.MjData(self._model)
+        d = self._data
+        # views of what every tick reads or writes: an MjData attribute builds a new array
+        # at each access (~0.5 us); its buffers live as long as the MjData
+        self._qpos_arm, self._qvel_arm, self._ctrl = d.qpos[:7], d.qvel[:7], d.ctrl
         m = self._model
         self._sea = self.config.actuators == "sea"
         names = RIGHT_ARM_JOINTS + (tuple(n + ROTOR_SUFFIX for n in RIGHT_ARM_JOINTS) if self._sea else ())
@@ -144,12 +148,12 @@ class BaxterSim:
     @property
     def q(self) -> np.ndarray:
         """(7,) right-arm joint angles [rad] (the link side of a series-elastic joint)."""
-        return self._data.qpos[:7].copy()
+        return self._qpos_arm.copy()
 
     @property
     def dq(self) -> np.ndarray:
         """(7,) right-arm joint velocities [rad/s]."""
-        return self._data.qvel[:7].copy()
+        return self._qvel_arm.copy()
 
     @property
     def actuators(self) -> str:
@@ -214,7 +218,7 @@ class BaxterSim:
         if self._sea:
             self._step_sea(applied)
         else:
-            d.ctrl[:] = applied
+            self._ctrl[:] = applied
             mujoco.mj_step(self._model, d)
         self._kin_fresh = False
         return self._saturated
@@ -238,7 +242,7 @@ class BaxterSim:
         u, clipped = self._loop.command(tau_cmd, g, d.qpos[7:14], d.qpos[:7], d.qvel[7:14], d.qvel[:7])
         self._motor_saturated = clipped
         self._u = u
-        d.ctrl[:] = u
+        self._ctrl[:] = u
         mujoco.mj_step2(m, d)
 
     # -- run-time changes -------------------------------------------------------------

@@ -114,12 +114,14 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "after a few cycles' (Fig. 14).",
         quick_s=11.0,
         figures=("joint_errors.png", "tau_nn.png"),
-        sea_note="On the series-elastic plant the cycle RMS falls for seven cycles, then rises by a few "
-        "percent a cycle (2.78 … 1.32, 1.35, 1.39, 1.44 mrad): the learnt T_NN steps by up to 15 N m "
-        "between ticks on W0/W1 (v̇_d's response to the 100 Hz command steps, 2 N m without learning), "
-        "and the joints' torque loops, which answer a step with (1 + K_p) times it, then ask the "
-        "motors for more than the effort limit (~2900 clipped ticks in 26 s, none without learning). "
-        "With three times the motor headroom the same run falls every cycle (… 1.04, 1.01, 1.00 mrad).",
+        sea_note="Before the slave kept its own envelope on the target (controller.envelope), A on the "
+        "series-elastic plant fell for seven cycles, then rose by a few percent a cycle (2.78 … 1.32, "
+        "1.35, 1.39, 1.44 mrad): the learnt T_NN stepped by up to 15 N m between ticks with the 100 Hz "
+        "command steps and the joints' torque loops, which answer a step with (1 + K_p) times it, asked "
+        "the motors for more than the effort limit (~2900 clipped ticks in 26 s). Since the envelope "
+        "(speed and acceleration limits, a command's velocity carried on between commands) the run "
+        "falls every cycle (2.84 … 1.07 mrad), also with its 20 ms filter off; which of the limits "
+        "makes the difference was not isolated.",
     ),
     Experiment(
         "B",

@@ -111,9 +111,12 @@ def run(args: argparse.Namespace) -> int:
         if not wait_port(port, 30.0, r.alive):
             raise ChildFailed(f"the router did not come up on {router}:\n" + launcher.tail("router"))
         launcher.start("recorder", ["record", "--out", str(rec_path), *scen, *client])
-        launcher.start("slave", ["slave", *scen, *client])
+        loops = report_dir / "logs"  # each loop's own figures (rate, late ticks), written at its exit
+        launcher.start("slave", ["slave", *scen, "--metrics", str(loops / "slave-metrics.json"), *client])
         if perceiving:
-            launcher.start("perception", ["perception", *scen, *client])
+            launcher.start(
+                "perception", ["perception", *scen, "--metrics", str(loops / "perception-metrics.json"), *client]
+            )
         # progress and readiness need a few states a second, not 1 kHz: Zenoh drops the
         # rest before they cost this process (and the 2 cores the nodes share) a callback
         bus = ZenohBus.open(
@@ -181,6 +184,17 @@ def _check(launcher) -> None:
         raise ChildFailed(f"the {c.name} process exited early (status {c.proc.returncode}):\n" + launcher.tail(c.name))
 
 
+def _loop_figures(path: Path) -> str:
+    """'997.3 Hz, 72 of 24,224 ticks late (0.30 %)' from a node's --metrics file, or ''. Late:
+    started more than a period after its deadline, or skipped (common.realtime)."""
+    try:
+        m = json.loads(path.read_text())
+        hz, ticks, late = float(m["achieved_hz"]), int(m["ticks"]), int(m["deadline_misses"])
+    except (OSError, ValueError, KeyError, TypeError):  # the node died first: its log says why
+        return ""
+    return f"{hz:.1f} Hz, {late} of {ticks:,} ticks late ({100 * late / max(ticks, 1):.2f} %)"
+
+
 def _summary(rec_path: Path, report_dir: Path, codes: dict, interrupted: bool, say) -> int:
     from common.recording import read_recording
     from telerobot.analysis.latency import latency_stats
@@ -206,6 +220,10 @@ def _summary(rec_path: Path, report_dir: Path, codes: dict, interrupted: bool, s
         ("waypoints reached", str(m.get("waypoints_reached", "n/a"))),
         ("holds", str(m.get("holds", 0))),
     ]
+    for node in ("slave", "perception"):
+        loop = _loop_figures(report_dir / "logs" / f"{node}-metrics.json")
+        if loop:
+            rows.append((f"{node} loop", loop))
     for topic in ("master/command", "perception/collision", "slave/state", "world/state"):
         if topic in lat:
             s = lat[topic]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -55,6 +56,10 @@ def test_demo_runs_to_completion_and_reports(tmp_path):
     assert "telerobot demo summary (complete)" in out
     for row in ("contacts (sim steps)", "envelope violations", "latency master/command", "seq gaps"):
         assert row in out, row
+    # each loop's own rate and late ticks, from its --metrics file (figures, not judged: a shared host)
+    loop = re.search(r"slave loop\s+([\d.]+) Hz, (\d+) of ([\d,]+) ticks late", out)
+    assert loop and float(loop[1]) > 0 and 0 <= int(loop[2]) <= int(loop[3].replace(",", "")), out
+    assert re.search(r"perception loop\s+[\d.]+ Hz", out), out
     recs = list(tmp_path.glob("demo-*.mcap"))
     assert len(recs) == 1
     rec = read_recording(recs[0])

@@ -21,7 +21,8 @@ with an unknown 1.3 kg payload while an obstacle comes into the arm's way and le
 
 Shows a live status line, stops every process at the end (or on Ctrl-C), and prints a
 summary table: end-effector error, true minimum distance, contacts, envelope
-violations, one-way latency per topic, messages recorded and sequence gaps. Writes
+violations, the slave's and perception's loop rate and late ticks, one-way latency per
+topic, messages recorded and sequence gaps. Writes
 OUT/demo-<time>.mcap and the report folder OUT/demo-<time>/ (figures, metrics.json,
 report.md, process logs). With a display, `telerobot view` opens too (--no-view: not).
 """

@@ -267,9 +267,10 @@ def run(args) -> int:
         device = JogDevice(step_mm=cfg.step_mm)
     node = MasterNode(cfg, device=device)
     links, seed = _received_delays(node, args)  # before the bus: a bad --delay is a usage error
-    bus = delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=seed)
-    host = RealtimeHost(node, bus, duration_s=args.run_for, takeover=args.takeover, cpu_policy=args.cpu_policy)
-    try:
+    # host.run closes the bus too; a Ctrl-C before it installed its handlers does not get
+    # there, and an open Zenoh session holds the interpreter's exit for ~30 s
+    with delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=seed) as bus:
+        host = RealtimeHost(node, bus, duration_s=args.run_for, takeover=args.takeover, cpu_policy=args.cpu_policy)
         if device is None:
             print(
                 f"telerobot master: {cfg.input} input at {cfg.rate_hz:g} Hz ({net.describe()}); Ctrl-C to stop",
@@ -285,10 +286,6 @@ def run(args) -> int:
                 device, status=lambda: format_status(node, device), on_quit=lambda: host.request_stop("quit")
             ):
                 metrics = host.run()
-    finally:
-        # host.run closes the bus; a Ctrl-C before it installed its handlers did not get there,
-        # and an open Zenoh session holds the interpreter's exit for ~30 s
-        bus.close()
     nm = metrics.get("node_metrics", {})
     print(
         f"telerobot master: stopped ({metrics.get('stop_reason')}): {nm.get('commands', 0)} commands, "

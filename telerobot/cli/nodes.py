@@ -110,29 +110,28 @@ def serve_node(node, args, scenario, *, name: str) -> int:
     if args.metrics and not args.metrics_every_s > 0:
         raise ConfigError(f"--metrics-every-s must be > 0 seconds, got {args.metrics_every_s!r}")
     out = MetricsFile(Path(args.metrics), {"scenario": scenario.name}) if args.metrics else None
-    bus = delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=scenario.seed)
-    host = RealtimeHost(
-        node,
-        bus,
-        duration_s=args.duration,
-        heartbeat_hz=args.heartbeat_hz,
-        cpu_policy=args.cpu_policy,
-        snapshot_s=args.metrics_every_s if out else 0.0,
-        on_snapshot=out.submit if out else None,
-    )
-    print(
-        f"telerobot {name}: scenario {scenario.name} at {node.rate_hz:g} Hz ({net.describe()})"
-        + (f", delay {', '.join(f'{t}={s.ms:g}ms' for t, s in links.items())}" if links else "")
-        + "; Ctrl-C to stop",
-        file=sys.stderr,
-        flush=True,
-    )
     try:
-        metrics = host.run()  # RoleTaken (exit 3): another node holds the role, or took it over
+        # host.run closes the bus too; a Ctrl-C before it installed its handlers does not get
+        # there, and an open Zenoh session holds the interpreter's exit for ~30 s
+        with delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=scenario.seed) as bus:
+            host = RealtimeHost(
+                node,
+                bus,
+                duration_s=args.duration,
+                heartbeat_hz=args.heartbeat_hz,
+                cpu_policy=args.cpu_policy,
+                snapshot_s=args.metrics_every_s if out else 0.0,
+                on_snapshot=out.submit if out else None,
+            )
+            print(
+                f"telerobot {name}: scenario {scenario.name} at {node.rate_hz:g} Hz ({net.describe()})"
+                + (f", delay {', '.join(f'{t}={s.ms:g}ms' for t, s in links.items())}" if links else "")
+                + "; Ctrl-C to stop",
+                file=sys.stderr,
+                flush=True,
+            )
+            metrics = host.run()  # RoleTaken (exit 3): another node holds the role, or took it over
     finally:
-        # host.run closes the bus; a Ctrl-C before it installed its handlers did not get there,
-        # and an open Zenoh session holds the interpreter's exit for ~30 s
-        bus.close()
         if out is not None:
             out.close()
     metrics["scenario"] = scenario.name

@@ -19,15 +19,20 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-def _median_us(fn: Callable[[], object], repeats: int, warmup: int = 50) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
+def _times(fn: Callable[[], object], repeats: int) -> list[float]:
+    """Wall time of each of ``repeats`` calls [s]."""
+    out = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def _median_us(fn: Callable[[], object], repeats: int, warmup: int = 50) -> float:
+    for _ in range(warmup):
+        fn()
+    return statistics.median(_times(fn, repeats)) * 1e6
 
 
 def bench_networks(repeats: int = 300) -> dict:
@@ -184,16 +189,8 @@ def _interleaved_us(fn: Callable[[], object], floor: Callable[[], object], block
     for _ in range(blocks):
         for _ in range(rewarm):
             fn()
-        t = []
-        for _ in range(per_block):
-            t0 = time.perf_counter()
-            fn()
-            t.append(time.perf_counter() - t0)
-        f = []
-        for _ in range(floor_reps):
-            t0 = time.perf_counter()
-            floor()
-            f.append(time.perf_counter() - t0)
+        t = _times(fn, per_block)
+        f = _times(floor, floor_reps)
         ticks += t
         floors += f
         ratios.append(statistics.median(t) / statistics.median(f))
@@ -277,12 +274,7 @@ def slave_scaling(ticks: int = 1500, warmup: int = 200, seed: int = 0) -> list[d
         tick = _slave_ticker(node, feedback=True)
         for _ in range(warmup):
             tick()
-        times = []
-        for _ in range(ticks):
-            t0 = time.perf_counter()
-            tick()
-            times.append(time.perf_counter() - t0)
-        us = np.array(times) * 1e6
+        us = np.array(_times(tick, ticks)) * 1e6
         rows.append(
             {
                 "component": "slave",

@@ -29,8 +29,13 @@ def test_first_run_in_a_fresh_cache_reports_the_loop_not_the_compile(tmp_path):
     second = _run(tmp_path / "second", cache)
     assert first["jit_s"] > 1.0, f"the first run compiled nothing? {first['jit_s']}"
     assert second["jit_s"] < 0.5 * first["jit_s"], (first["jit_s"], second["jit_s"])
+    # the compile is not in the loop's wall time (counted, it would add all of jit_s)
+    assert first["wall_s"] < second["wall_s"] + 0.5 * first["jit_s"], (first["wall_s"], second["wall_s"])
+    # With the compile counted, the first run's factor would be ~20x below the second's
+    # (4 s of sim against 20-40 s of jit here); this host's speed alone moves it by up to
+    # 2x between two runs a minute apart, so the band is 0.4-2.5, not 0.8-1.25.
     ratio = first["realtime_factor"] / second["realtime_factor"]
-    assert 0.8 <= ratio <= 1.25, (
+    assert 0.4 <= ratio <= 2.5, (
         f"first run {first['realtime_factor']:.2f}x real time, second {second['realtime_factor']:.2f}x "
         f"(jit {first['jit_s']:.1f} s left out)"
     )

@@ -187,13 +187,18 @@ def _check(launcher) -> None:
 
 def _loop_figures(path: Path) -> str:
     """'997.3 Hz, 72 of 24,224 ticks late (0.30 %)' from a node's --metrics file, or ''. Late:
-    started more than a period after its deadline, or skipped (common.realtime)."""
+    started more than a period after its deadline, or skipped (common.realtime). A skipped
+    tick never ran but had a deadline: it counts in both, or a stalled loop would show more
+    late ticks than ticks."""
     try:
         m = json.loads(path.read_text())
-        hz, ticks, late = float(m["achieved_hz"]), int(m["ticks"]), int(m["deadline_misses"])
+        hz, late = float(m["achieved_hz"]), int(m["deadline_misses"])
+        skipped = int(m.get("skipped_ticks", 0))
+        due = int(m["ticks"]) + skipped
     except (OSError, ValueError, KeyError, TypeError):  # the node died first: its log says why
         return ""
-    return f"{hz:.1f} Hz, {late} of {ticks:,} ticks late ({100 * late / max(ticks, 1):.2f} %)"
+    line = f"{hz:.1f} Hz, {late:,} of {due:,} ticks late ({100 * late / max(due, 1):.2f} %)"
+    return line + (f", {skipped:,} of them skipped" if skipped else "")
 
 
 def _summary(rec_path: Path, report_dir: Path, codes: dict, interrupted: bool, say) -> int:

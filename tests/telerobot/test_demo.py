@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -57,8 +58,8 @@ def test_demo_runs_to_completion_and_reports(tmp_path):
     for row in ("contacts (sim steps)", "envelope violations", "latency master/command", "seq gaps"):
         assert row in out, row
     # each loop's own rate and late ticks, from its --metrics file (figures, not judged: a shared host)
-    loop = re.search(r"slave loop\s+([\d.]+) Hz, (\d+) of ([\d,]+) ticks late", out)
-    assert loop and float(loop[1]) > 0 and 0 <= int(loop[2]) <= int(loop[3].replace(",", "")), out
+    loop = re.search(r"slave loop\s+([\d.]+) Hz, ([\d,]+) of ([\d,]+) ticks late", out)
+    assert loop and float(loop[1]) > 0 and 0 <= int(loop[2].replace(",", "")) <= int(loop[3].replace(",", "")), out
     assert re.search(r"perception loop\s+[\d.]+ Hz", out), out
     recs = list(tmp_path.glob("demo-*.mcap"))
     assert len(recs) == 1
@@ -103,3 +104,17 @@ def test_sigterm_stops_every_child_and_keeps_the_recording(tmp_path):
     while _children_left(port) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _children_left(port)
+
+
+def test_loop_figures_count_skipped_ticks_as_due_and_late(tmp_path):
+    """A stalled loop skips deadlines (common.realtime): they are late and they were due,
+    so the line never shows more late ticks than ticks (it once said '8331 of 4,081')."""
+    from telerobot.cli.demo import _loop_figures
+
+    f = tmp_path / "slave-metrics.json"
+    f.write_text(json.dumps({"achieved_hz": 424.4, "ticks": 4081, "skipped_ticks": 5000, "deadline_misses": 8331}))
+    assert _loop_figures(f) == "424.4 Hz, 8,331 of 9,081 ticks late (91.74 %), 5,000 of them skipped"
+    f.write_text(json.dumps({"achieved_hz": 997.3, "ticks": 24224, "skipped_ticks": 0, "deadline_misses": 72}))
+    assert _loop_figures(f) == "997.3 Hz, 72 of 24,224 ticks late (0.30 %)"
+    f.write_text("{")  # the node died mid-write: no line, the log says why
+    assert _loop_figures(f) == ""

@@ -177,7 +177,9 @@ def _slave_ticker(node, feedback: bool = False) -> Callable[[], None]:
     return tick
 
 
-def _interleaved_us(fn: Callable[[], object], floor: Callable[[], object], blocks: int, per_block: int) -> tuple:
+def _interleaved_us(
+    fn: Callable[[], object], floor: Callable[[], object], blocks: int, per_block: int
+) -> tuple[float, float, float]:
     """Medians [us] of ``fn`` and ``floor`` timed in alternating blocks, and the median of
     the per-block ratios: both sides see the same load on the machine, so the ratio holds
     while the host's speed moves between blocks. The first ticks after a floor block run
@@ -201,7 +203,7 @@ def bench_slave_tick(repeats: int = 2000, blocks: int = 10) -> dict:
     """One whole slave tick (kinematic level, dynamic level with full-size networks, one
     MuJoCo step, the messages it builds; ``_slave_ticker``). ``slave_tick_us`` without an
     obstacle, timed in blocks alternating with the memory floor (numpy a += b over as many
-    float64 values as the node's networks have weights, as slave.rbfnn.bench):
+    float64 values as the networks have weights at the paper's sizes, as slave.rbfnn.bench):
     ``slave_tick_floor_ratio`` is the median of the blocks' ratios (issue 18's target
     <= 1.1), ``memory_floor_slave_us`` that floor. ``slave_tick_obstacle_us`` with
     experiment C's ball (the true distance every tick)."""

@@ -177,61 +177,21 @@ def _slave_ticker(node, feedback: bool = False) -> Callable[[], None]:
     return tick
 
 
-def _interleaved_us(
-    fn: Callable[[], object], floor: Callable[[], object], blocks: int, per_block: int
-) -> tuple[float, float, float]:
-    """Medians [us] of ``fn`` and ``floor`` timed in alternating blocks, and the median of
-    the per-block ratios: both sides see the same load on the machine, so the ratio holds
-    while the host's speed moves between blocks. The first ticks after a floor block run
-    on caches the floor emptied; they are re-warmed, not timed."""
-    rewarm, floor_reps = 20, max(10, per_block // 10)
-    ticks: list[float] = []
-    floors: list[float] = []
-    ratios: list[float] = []
-    for _ in range(blocks):
-        for _ in range(rewarm):
-            fn()
-        t = _times(fn, per_block)
-        f = _times(floor, floor_reps)
-        ticks += t
-        floors += f
-        ratios.append(statistics.median(t) / statistics.median(f))
-    return statistics.median(ticks) * 1e6, statistics.median(floors) * 1e6, statistics.median(ratios)
-
-
-def bench_slave_tick(repeats: int = 2000, blocks: int = 10) -> dict:
+def bench_slave_tick(repeats: int = 2000) -> dict:
     """One whole slave tick (kinematic level, dynamic level with full-size networks, one
     MuJoCo step, the messages it builds; ``_slave_ticker``). ``slave_tick_us`` without an
-    obstacle, timed in blocks alternating with the memory floor (numpy a += b over as many
-    float64 values as the networks have weights at the paper's sizes, as slave.rbfnn.bench):
-    ``slave_tick_floor_ratio`` is the median of the blocks' ratios (issue 18's target
-    <= 1.1), ``memory_floor_slave_us`` that floor. ``slave_tick_obstacle_us`` with
-    experiment C's ball (the true distance every tick)."""
+    obstacle, ``slave_tick_obstacle_us`` with experiment C's ball (the true distance every
+    tick)."""
     from common import scenario
-    from common.robot_model import N_JOINTS
     from slave.node import SlaveNode
-    from slave.rbfnn import N_CENTRES
 
     def ticker(name: str, overrides: list[str]) -> Callable[[], None]:
         return _slave_ticker(SlaveNode.from_scenario(scenario.load(name, overrides)))
 
     idle = ticker("idle", ["controller.mode=full", "perception.source=none", "sim.payload_kg=1.3"])
     ball = ticker("collision_avoidance", ["perception.source=truth"])
-    n, l = N_JOINTS, N_CENTRES**N_JOINTS
-    weights = n * (3 * n * l + 5 * l)  # the networks' row layout (slave/rbfnn.py): 398,034
-    a = np.zeros(weights)
-    b = np.full(weights, 1e-9)
-
-    def floor() -> None:
-        a.__iadd__(b)
-
-    for _ in range(200):
-        idle()
-    tick_us, floor_us, ratio = _interleaved_us(idle, floor, blocks, max(1, repeats // blocks))
     return {
-        "slave_tick_us": tick_us,
-        "memory_floor_slave_us": floor_us,
-        "slave_tick_floor_ratio": ratio,
+        "slave_tick_us": _median_us(idle, repeats, warmup=200),
         "slave_tick_obstacle_us": _median_us(ball, repeats // 2, warmup=200),
     }
 
@@ -442,6 +402,9 @@ def run(names: list[str] | None = None, progress: Callable[[str], None] | None =
         if progress:
             progress(name)
         out.update(WORKLOADS[name]())
+    if "slave_tick_us" in out and "memory_floor_us" in out:
+        # issue 18's target is <= 1.1: judge the ratio, the floor moves with the neighbours
+        out["slave_tick_floor_ratio"] = out["slave_tick_us"] / out["memory_floor_us"]
     if "record_msgs_per_s" in out and "mcap_write_msgs_per_s" in out:
         # issue 18's target is >= 0.4: the recorder against the mcap library's writer alone
         out["record_mcap_ratio"] = out["record_msgs_per_s"] / out["mcap_write_msgs_per_s"]

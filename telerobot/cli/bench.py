@@ -20,10 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "pass + one learning update of the full-size RBF networks, float32 store, the default; "
             "nn_tick_f64_us with a float64 store) against memory_floor_us "
             "(numpy in-place a += b over as many float64 values, measured in the same run), "
-            "slave_tick_us (a whole slave tick, timed in blocks that alternate with the same floor, "
-            "memory_floor_slave_us; slave_tick_floor_ratio is the median of the blocks' ratios, so "
-            "it holds while the host's speed moves; slave_tick_obstacle_us with one ball and the "
-            "true distance every tick), kinematic_tick_us, sim_step_us, "
+            "slave_tick_us (a whole slave tick; slave_tick_obstacle_us with one ball and the true "
+            "distance every tick; slave_tick_floor_ratio = slave_tick_us / memory_floor_us when "
+            "both run), kinematic_tick_us, sim_step_us, "
             "perception_frame_ms and depth_synth_ms (QVGA), record_msgs_per_s (through Zenoh). "
             "--scaling: how cost grows with the work (a table; not in the default run). "
             "Workloads: " + ", ".join(WORKLOADS)

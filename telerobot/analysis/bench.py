@@ -141,12 +141,13 @@ def bench_receive(seconds: float = 3.0, flood_hz: float = 2000.0, rounds: int = 
     return out
 
 
-def _slave_ticker(node, feedback: bool = False) -> Callable[[], None]:
+def _slave_ticker(node, feedback: bool = False, encode: bool = False) -> Callable[[], None]:
     """One slave tick as the bench drives it: a 5 cm sway of the target with the
     ellipse's period, a fresh master/command every 10th tick (the master publishes at
     100 Hz, the slave ticks at 1 kHz). ``feedback``: the node's own perception/collision
     (``perception.source = "truth"``, 30 Hz) comes back to it as its input, as in the
-    in-process runtime, so the kinematic level sees the obstacles."""
+    in-process runtime, so the kinematic level sees the obstacles. ``encode``: every
+    message the tick publishes is stamped and encoded, as its host does."""
     from common.bus import Subscription
     from common.messages import MasterCommand
     from common.node import Inbox
@@ -169,19 +170,23 @@ def _slave_ticker(node, feedback: bool = False) -> Callable[[], None]:
             sub.push(MasterCommand(x_d=x, xdot_d=v).stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
         inbox.refresh()
         out = node.step(k * 1_000_000, inbox)
-        if feedback:
-            for topic, msg in out:
-                if topic == "perception/collision":
-                    subs[topic].push(msg.stamped(k, k * 1_000_000).to_bytes(), k * 1_000_000)
+        for topic, msg in out:
+            if encode or (feedback and topic == "perception/collision"):
+                data = msg.stamped(k, k * 1_000_000).to_bytes()
+                if feedback and topic == "perception/collision":
+                    subs[topic].push(data, k * 1_000_000)
 
     return tick
 
 
-def bench_slave_tick(repeats: int = 2000) -> dict:
+def bench_slave_tick(repeats: int = 2000, demo_from_s: float = 7.0) -> dict:
     """One whole slave tick (kinematic level, dynamic level with full-size networks, one
     MuJoCo step, the messages it builds; ``_slave_ticker``). ``slave_tick_us`` without an
     obstacle, ``slave_tick_obstacle_us`` with experiment C's ball (the true distance every
-    tick)."""
+    tick). ``slave_tick_demo_us``: the README demo's scenario from ``demo_from_s`` on
+    (its ball in the arm's way), its collision points fed back at 30 Hz and every
+    published message encoded: the tick the demo's deadlines see, but Zenoh's put (its
+    step_p50_us, 433 µs on a quiet host, adds the bus and the state's 500 Hz publishing)."""
     from common import scenario
     from slave.node import SlaveNode
 
@@ -190,9 +195,13 @@ def bench_slave_tick(repeats: int = 2000) -> dict:
 
     idle = ticker("idle", ["controller.mode=full", "perception.source=none", "sim.payload_kg=1.3"])
     ball = ticker("collision_avoidance", ["perception.source=truth"])
+    demo = _slave_ticker(
+        SlaveNode.from_scenario(scenario.load("demo", ["perception.source=truth"])), feedback=True, encode=True
+    )
     return {
         "slave_tick_us": _median_us(idle, repeats, warmup=200),
         "slave_tick_obstacle_us": _median_us(ball, repeats // 2, warmup=200),
+        "slave_tick_demo_us": _median_us(demo, repeats // 2, warmup=int(demo_from_s * 1000)),
     }
 
 

@@ -21,8 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "nn_tick_f64_us with a float64 store) against memory_floor_us "
             "(numpy in-place a += b over as many float64 values, measured in the same run), "
             "slave_tick_us (a whole slave tick; slave_tick_obstacle_us with one ball and the true "
-            "distance every tick; slave_tick_floor_ratio = slave_tick_us / memory_floor_us when "
-            "both run), kinematic_tick_us, sim_step_us, "
+            "distance every tick; slave_tick_demo_us the README demo's tick with its ball in the "
+            "arm's way and every message encoded; slave_tick_floor_ratio = slave_tick_us / "
+            "memory_floor_us when both run), kinematic_tick_us, sim_step_us, "
             "perception_frame_ms and depth_synth_ms (QVGA), record_msgs_per_s (through Zenoh). "
             "--scaling: how cost grows with the work (a table; not in the default run). "
             "Workloads: " + ", ".join(WORKLOADS)

@@ -171,9 +171,10 @@ def _slave_ticker(node, feedback: bool = False, encode: bool = False) -> Callabl
         inbox.refresh()
         out = node.step(k * 1_000_000, inbox)
         for topic, msg in out:
-            if encode or (feedback and topic == "perception/collision"):
+            fed_back = feedback and topic == "perception/collision"
+            if encode or fed_back:
                 data = msg.stamped(k, k * 1_000_000).to_bytes()
-                if feedback and topic == "perception/collision":
+                if fed_back:
                     subs[topic].push(data, k * 1_000_000)
 
     return tick
@@ -185,8 +186,8 @@ def bench_slave_tick(repeats: int = 2000, demo_from_s: float = 7.0) -> dict:
     obstacle, ``slave_tick_obstacle_us`` with experiment C's ball (the true distance every
     tick). ``slave_tick_demo_us``: the README demo's scenario from ``demo_from_s`` on
     (its ball in the arm's way), its collision points fed back at 30 Hz and every
-    published message encoded: the tick the demo's deadlines see, but Zenoh's put (its
-    step_p50_us, 433 µs on a quiet host, adds the bus and the state's 500 Hz publishing)."""
+    published message encoded: the tick the demo's deadlines see, less Zenoh's put (the
+    demo's own step_p50_us, 433 µs on a quiet host, has the bus too)."""
     from common import scenario
     from slave.node import SlaveNode
 

@@ -78,6 +78,7 @@ class BaxterSim:
         # views of what every tick reads or writes: an MjData attribute builds a new array
         # at each access (~0.5 us); its buffers live as long as the MjData
         self._qpos_arm, self._qvel_arm, self._ctrl = d.qpos[:7], d.qvel[:7], d.ctrl
+        self._qpos_motor, self._qvel_motor = d.qpos[7:14], d.qvel[7:14]  # the SEA's rotors (empty if rigid)
         m = self._model
         self._sea = self.config.actuators == "sea"
         names = RIGHT_ARM_JOINTS + (tuple(n + ROTOR_SUFFIX for n in RIGHT_ARM_JOINTS) if self._sea else ())
@@ -162,13 +163,12 @@ class BaxterSim:
     @property
     def motor_q(self) -> np.ndarray:
         """(7,) motor-side angles of the series-elastic joints [rad] (= q on the rigid plant)."""
-        return self._data.qpos[7:14].copy() if self._sea else self.q
+        return self._qpos_motor.copy() if self._sea else self.q
 
     @property
     def spring_torque(self) -> np.ndarray:
         """(7,) the joint torque the springs measure, k (th_m - th) [N m] (rigid: the applied torque)."""
-        d = self._data
-        return self._loop.spring_torque(d.qpos[7:14], d.qpos[:7]) if self._sea else self._tau.copy()
+        return self._loop.spring_torque(self._qpos_motor, self._qpos_arm) if self._sea else self._tau.copy()
 
     @property
     def motor_torque(self) -> np.ndarray:
@@ -239,7 +239,7 @@ class BaxterSim:
         g = self._gravity()
         d.qfrc_applied[:7] = -g  # the links get gravity's compensation through the springs
         d.qfrc_applied[7:14] = g
-        u, clipped = self._loop.command(tau_cmd, g, d.qpos[7:14], d.qpos[:7], d.qvel[7:14], d.qvel[:7])
+        u, clipped = self._loop.command(tau_cmd, g, self._qpos_motor, self._qpos_arm, self._qvel_motor, self._qvel_arm)
         self._motor_saturated = clipped
         self._u = u
         self._ctrl[:] = u

@@ -191,14 +191,12 @@ def bench_slave_tick(repeats: int = 2000, demo_from_s: float = 7.0) -> dict:
     from common import scenario
     from slave.node import SlaveNode
 
-    def ticker(name: str, overrides: list[str]) -> Callable[[], None]:
-        return _slave_ticker(SlaveNode.from_scenario(scenario.load(name, overrides)))
+    def ticker(name: str, overrides: list[str], **how: bool) -> Callable[[], None]:
+        return _slave_ticker(SlaveNode.from_scenario(scenario.load(name, overrides)), **how)
 
     idle = ticker("idle", ["controller.mode=full", "perception.source=none", "sim.payload_kg=1.3"])
     ball = ticker("collision_avoidance", ["perception.source=truth"])
-    demo = _slave_ticker(
-        SlaveNode.from_scenario(scenario.load("demo", ["perception.source=truth"])), feedback=True, encode=True
-    )
+    demo = ticker("demo", ["perception.source=truth"], feedback=True, encode=True)
     return {
         "slave_tick_us": _median_us(idle, repeats, warmup=200),
         "slave_tick_obstacle_us": _median_us(ball, repeats // 2, warmup=200),

@@ -112,11 +112,11 @@ def run(args: argparse.Namespace) -> int:
         if not wait_port(port, 30.0, r.alive):
             raise ChildFailed(f"the router did not come up on {router}:\n" + launcher.tail("router"))
         launcher.start("recorder", ["record", "--out", str(rec_path), *scen, *client])
-        loops = report_dir / "logs"  # each loop's own figures (rate, late ticks), written at its exit
-        launcher.start("slave", ["slave", *scen, "--metrics", str(loops / "slave-metrics.json"), *client])
+        # each loop's own figures (rate, late ticks), written at its exit, for the summary
+        launcher.start("slave", ["slave", *scen, "--metrics", str(_loop_metrics(report_dir, "slave")), *client])
         if perceiving:
             launcher.start(
-                "perception", ["perception", *scen, "--metrics", str(loops / "perception-metrics.json"), *client]
+                "perception", ["perception", *scen, "--metrics", str(_loop_metrics(report_dir, "perception")), *client]
             )
         # progress and readiness need a few states a second, not 1 kHz: Zenoh drops the
         # rest before they cost this process (and the 2 cores the nodes share) a callback
@@ -185,6 +185,11 @@ def _check(launcher) -> None:
         raise ChildFailed(f"the {c.name} process exited early (status {c.proc.returncode}):\n" + launcher.tail(c.name))
 
 
+def _loop_metrics(report_dir: Path, node: str) -> Path:
+    """Where a node's --metrics file goes: its log folder in the report."""
+    return report_dir / "logs" / f"{node}-metrics.json"
+
+
 def _loop_figures(path: Path) -> str:
     """'997.3 Hz, 72 of 24,224 ticks late (0.30 %)' from a node's --metrics file, or ''. Late:
     started more than a period after its deadline, or skipped (common.realtime). A skipped
@@ -227,7 +232,7 @@ def _summary(rec_path: Path, report_dir: Path, codes: dict, interrupted: bool, s
         ("holds", str(m.get("holds", 0))),
     ]
     for node in ("slave", "perception"):
-        loop = _loop_figures(report_dir / "logs" / f"{node}-metrics.json")
+        loop = _loop_figures(_loop_metrics(report_dir, node))
         if loop:
             rows.append((f"{node} loop", loop))
     for topic in ("master/command", "perception/collision", "slave/state", "world/state"):

@@ -233,13 +233,11 @@ def config_from_args(args) -> MasterConfig:  # noqa: F821
 def _received_delays(node, args):
     """(links, seed): the injected delays on the topics the master receives (the scenario's
     [delay] table with --scenario, then --delay), as telerobot.cli.nodes does for the others."""
-    from common import delay
     from common import scenario as scenarios
+    from telerobot.cli.nodes import received_links
 
     sc = scenarios.load(args.scenario, args.overrides) if getattr(args, "scenario", None) else None
-    links = delay.links_from(sc.section("delay") if sc else {}, args.delay)
-    wanted = {s.topic for s in node.subscriptions()}
-    return {t: s for t, s in links.items() if t in wanted}, sc.seed if sc else 0
+    return received_links(node, sc.section("delay") if sc else {}, args.delay), sc.seed if sc else 0
 
 
 def run(args) -> int:
@@ -253,11 +251,10 @@ def run(args) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    from common import delay
     from common.netconfig import NetConfig
     from common.realtime import RealtimeHost
-    from common.zenoh_bus import open_bus
     from master.node import MasterNode
+    from telerobot.cli.nodes import open_node_bus
 
     net = NetConfig.from_args(args)
     device = None
@@ -267,9 +264,7 @@ def run(args) -> int:
         device = JogDevice(step_mm=cfg.step_mm)
     node = MasterNode(cfg, device=device)
     links, seed = _received_delays(node, args)  # before the bus: a bad --delay is a usage error
-    # host.run closes the bus too; a Ctrl-C before it installed its handlers does not get
-    # there, and an open Zenoh session holds the interpreter's exit for ~30 s
-    with delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=seed) as bus:
+    with open_node_bus(net, node, links, seed) as bus:
         host = RealtimeHost(node, bus, duration_s=args.run_for, takeover=args.takeover, cpu_policy=args.cpu_policy)
         if device is None:
             print(

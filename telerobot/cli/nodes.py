@@ -94,26 +94,42 @@ def load_scenario(args):
     return scenarios.load(args.scenario, args.overrides)
 
 
+def received_links(node, table: dict, specs) -> dict:
+    """The injected delays (a scenario's [delay] table, then --delay SPECS) on the topics
+    ``node`` receives; the others are delayed by their own receivers. ConfigError on a bad
+    spec, before any bus is opened."""
+    from common import delay
+
+    links = delay.links_from(table, specs)
+    wanted = {s.topic for s in node.subscriptions()}
+    return {t: s for t, s in links.items() if t in wanted}
+
+
+def open_node_bus(net, node, links: dict, seed: int):
+    """Zenoh for ``node`` (its subscriptions), with ``links`` delayed. Use it in a with
+    block: host.run closes the bus too, but a Ctrl-C before it installed its handlers does
+    not get there, and an open Zenoh session holds the interpreter's exit for ~30 s."""
+    from common import delay
+    from common.zenoh_bus import open_bus
+
+    return delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=seed)
+
+
 def serve_node(node, args, scenario, *, name: str) -> int:
     """Host ``node`` on Zenoh (with the injected delays) until stopped; print a summary."""
     from common import delay
     from common.netconfig import NetConfig
     from common.realtime import RealtimeHost
-    from common.zenoh_bus import open_bus
 
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
-    links = delay.links_from(scenario.section("delay"), args.delay)
-    wanted = {s.topic for s in node.subscriptions()}
-    links = {t: s for t, s in links.items() if t in wanted}  # others are delayed by their own receivers
+    links = received_links(node, scenario.section("delay"), args.delay)
     net = scenario_robot(NetConfig.from_args(args), args, scenario)
     if args.metrics and not args.metrics_every_s > 0:
         raise ConfigError(f"--metrics-every-s must be > 0 seconds, got {args.metrics_every_s!r}")
     out = MetricsFile(Path(args.metrics), {"scenario": scenario.name}) if args.metrics else None
     try:
-        # host.run closes the bus too; a Ctrl-C before it installed its handlers does not get
-        # there, and an open Zenoh session holds the interpreter's exit for ~30 s
-        with delay.wrap(open_bus(net, subscriptions=node.subscriptions()), links, seed=scenario.seed) as bus:
+        with open_node_bus(net, node, links, scenario.seed) as bus:
             host = RealtimeHost(
                 node,
                 bus,
